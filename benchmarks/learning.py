@@ -46,7 +46,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 def run_policy(env, act, episodes: int, seed: int) -> dict:
     """``act(obs, env) -> action`` on ``episodes`` episodes; per-episode outcomes summarised."""
     coll = fault = goal = 0
-    lcs, scores = [], []
+    lcs, scores, speeds = [], [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
         done, score, info = False, 0.0, {}
@@ -59,6 +59,7 @@ def run_policy(env, act, episodes: int, seed: int) -> dict:
         goal += info.get("end") == "goal"
         lcs.append(float(info.get("lane_changes") or 0))
         scores.append(score)
+        speeds.append(float(info.get("mean_speed") or 0.0))
     return {
         "episodes": episodes,
         "collisions_per_100": 100 * coll / episodes,
@@ -68,6 +69,7 @@ def run_policy(env, act, episodes: int, seed: int) -> dict:
         "goal_per_100": 100 * goal / episodes,
         "mean_lane_changes": float(np.mean(lcs)),
         "mean_score": float(np.mean(scores)),
+        "mean_speed_kmh": 3.6 * float(np.mean(speeds)),
     }
 
 
@@ -134,11 +136,11 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"\ntest split, {args.eval_episodes} episodes per policy, state={args.state}, traffic={args.traffic}, "
           f"{args.episodes} training episodes per variant")
-    print(f"{'policy':<15} {'coll/100':>8} {'95% CI':>15} {'ego-caused/100':>14} {'goal/100':>8} {'LC/ep':>6} {'score':>7}")
+    print(f"{'policy':<15} {'coll/100':>8} {'95% CI':>15} {'ego-caused/100':>14} {'goal/100':>8} {'LC/ep':>6} {'score':>7} {'km/h':>6}")
     for name, r in results["policies"].items():
         lo, hi = r["collisions_ci95"]
         print(f"{name:<15} {r['collisions_per_100']:8.1f} {f'[{lo:.1f}, {hi:.1f}]':>15} {r['ego_caused_per_100']:14.1f} "
-              f"{r['goal_per_100']:8.1f} {r['mean_lane_changes']:6.2f} {r['mean_score']:7.2f}")
+              f"{r['goal_per_100']:8.1f} {r['mean_lane_changes']:6.2f} {r['mean_score']:7.2f} {r['mean_speed_kmh']:6.1f}")
     out = Path(args.out or ROOT / "results" / f"learning-{args.state}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

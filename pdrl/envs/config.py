@@ -52,6 +52,10 @@ class EnvConfig:
     """Reward for starting a lane change (small, negative)."""
     reward_collision: float = -10.0
     """Reward for a collision (large, negative), whoever caused it."""
+    reward_speed_shortfall: float = 0.0
+    """Reward per decision times the ego's shortfall from its desired speed, ``max(0, 1 - v/v_desired)``
+    with v the mean speed over the decision (dimensionless share). Not in the paper: 0 (default) is the
+    paper's reward; a negative value (e.g. -0.1) makes overtaking a slow leader worth a lane change."""
     max_decel: float = 9.0
     """Physical braking limit applied to the ego's IDM output (m/s²)."""
     cut_in_window: float = 1.0
@@ -97,7 +101,7 @@ class EnvConfig:
             raise bad("decision_period", f"a multiple of the simulation step {STEP_LENGTH} s")
         if self.time_limit < self.decision_period:
             raise bad("time_limit", "at least one decision period")
-        for name in ("reward_goal", "reward_lane_change", "reward_collision"):
+        for name in ("reward_goal", "reward_lane_change", "reward_collision", "reward_speed_shortfall"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise bad(name, "a finite number")

@@ -18,7 +18,8 @@ six slots left/own/right x front/rear; with ``state`` ground_truth/predicted als
 (P_LK, P_RLC, P_LLC, TTLC/5) per slot (55 values instead of 31).
 
 Reward: ``reward_goal`` on reaching x_goal (end of the stretch minus ``track_margin``),
-``reward_lane_change`` per lane change started, ``reward_collision`` on contact.
+``reward_lane_change`` per lane change started, ``reward_collision`` on contact, and (not in the paper,
+off by default) ``reward_speed_shortfall`` per decision times ``max(0, 1 - v_mean / v_desired)``.
 Terminated on a collision (the env's own bounding-box check every 0.04 s) or at the goal;
 truncated at ``time_limit`` or when the recording ends.
 
@@ -35,7 +36,7 @@ from gymnasium import Env, spaces
 from highd2sumo.splits import load_config
 from pdrl.envs import observation
 from pdrl.envs.config import EnvConfig
-from pdrl.envs.reward import reward
+from pdrl.envs.reward import reward, speed_shortfall
 from pdrl.intention import NO_VEHICLE
 from pdrl.paths import project_root
 from pdrl.providers import STATE_PROVIDER, make_provider
@@ -171,6 +172,7 @@ class HighwayEnv(Env):
             started = w.start_lane_change(1 if a == 1 else -1)
         self._last_ignored = a != 0 and not started
         goal = False
+        x0, t0 = w.x, w.time
         for _ in range(cfg.steps_per_decision):
             w.step()
             goal = w.x >= self.x_goal
@@ -182,7 +184,9 @@ class HighwayEnv(Env):
         self._end = ("collision" if collided else "goal" if goal else
                      ("recording_end" if self.end_is_recording else "time_limit") if truncated else None)
         self._done = terminated or truncated
-        r = reward(cfg, started, goal and not collided, collided)
+        dt = w.time - t0
+        shortfall = speed_shortfall((w.x - x0) / dt if dt > 0 else w.v, cfg.idm.v_desired)
+        r = reward(cfg, started, goal and not collided, collided, shortfall)
         return self._obs(), r, terminated, truncated, self._info()
 
     def action_masks(self) -> np.ndarray:

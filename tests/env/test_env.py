@@ -208,3 +208,27 @@ def test_start_touching_another_vehicle_is_refused(scene_env):
     env = scene_env([ego, alongside], track_margin=10.0)
     with pytest.raises(ValueError, match="touches vehicle 2 at its start"):
         env.reset(seed=0, options={"ego_id": 1})
+
+
+def test_speed_shortfall_reward_prices_time_behind_a_slow_leader(scene_env):
+    slow = scenes.until(scenes.straight(2, 1, 800, 60.0, 1, 20.0), 500.0)
+    kw = dict(reward_speed_shortfall=-1.0, reward_goal=0.0, reward_lane_change=0.0)
+    returns = {}
+    for first in (0, 1):  # keep the lane behind the 20 m/s car, or overtake it on the left
+        env = scene_env([ego_track(speed=30.0, lane=1), slow], **kw)
+        _, info = env.reset(seed=0)
+        vd, total, action = env.cfg.idm.v_desired, 0.0, first
+        while True:
+            x0, t0 = info["distance"], info["time"]
+            _, r, term, trunc, info = env.step(action)
+            action = 0
+            v = (info["distance"] - x0) / (info["time"] - t0)
+            assert r == pytest.approx(-max(0.0, 1.0 - v / vd))
+            total += r
+            if term or trunc:
+                break
+        assert info["end"] == "goal" and not info["collision"]
+        returns[first] = total
+    assert returns[0] < returns[1] < 0  # time lost behind the slow car costs; overtaking costs less
+    with pytest.raises(ValueError, match="reward_speed_shortfall"):
+        scene_env([ego_track()], reward_speed_shortfall=float("inf"))
