@@ -1,10 +1,11 @@
 """Speed of the ``predicted`` state: rasterising + predicting six targets per decision, one core.
 
 Part 1 times ``PredictedProvider.features`` on realistic histories (ten 5 Hz snapshots of every
-vehicle, six neighbour targets of a random ego) drawn from the synthetic test split when it is
-converted (else from toy traffic), split into rasterising and the forward pass, as wall time and as
-this process's CPU time (the machine is shared: CPU time is the steadier figure). Target: <= 2 ms
-per decision.
+vehicle, six neighbour targets of a random ego, walked decision by decision: two new snapshots each,
+as in the env) drawn from the synthetic test split when it is converted (else from toy traffic),
+split into rasterising and the forward pass, as wall time and as this process's CPU time (the
+machine is shared: CPU time is the steadier figure); also without the frames kept from earlier
+decisions (the cost of a decision whose targets are all new). Target: <= 2 ms per decision.
 
 Part 2 (when the env is installed) runs the env with random actions, ``state='ground_truth'`` and
 ``state='predicted'`` interleaved in rounds, and prints the decisions/s ratio (target >= 0.5).
@@ -86,36 +87,48 @@ def _six_neighbours(snap: Snapshot, ego: int) -> np.ndarray:
     return out
 
 
-def part1(provider: PredictedProvider, ss: SampleSet, n: int, seed: int = 0) -> dict:
+def part1(checkpoint: Path, ss: SampleSet, n: int, seed: int = 0, walk: int = 20) -> dict:
+    """Walks of ``walk`` decisions (two 5 Hz snapshots each, as in the env) behind random egos; per
+    decision the six neighbours' features from a provider that keeps its frame pool (as in the env),
+    its rasters alone, and the features from a provider whose pool is emptied first (nothing reused)."""
+    from pdrl.predictor.provider import _FramePool
+
     rng = np.random.default_rng(seed)
     G = ss.frame_start.size - 1
-    cases = []
-    while len(cases) < n:
-        g = int(rng.integers(10, G))
+    warm, rast, cold = (PredictedProvider(checkpoint) for _ in range(3))
+    times = {"features": ([], []), "rasters": ([], []), "features, nothing reused": ([], [])}
+    targets, vehicles = [], []
+    while len(targets) < n:
+        g = int(rng.integers(10, G - 2 * walk))
         if ss.frame_start[g + 1] - ss.frame_start[g] < 8:
             continue
         h = History(maxlen=10, period=0.2)
         for k in range(g - 9, g + 1):
             h.append(_snapshot(ss, k))
-        latest = h.latest
-        ego = int(latest.ids[rng.integers(latest.ids.size)])
-        cases.append((h, _six_neighbours(latest, ego)))
-    for h, t in cases[:20]:  # warm up
-        provider.features(h, -1, t)
-    res = {}
-    for what in ("features", "rasters"):
-        wall, cpu = [], []
-        for h, t in cases:
-            w0, c0 = time.perf_counter(), time.process_time()
-            if what == "features":
-                provider.features(h, -1, t)
-            else:
-                provider.rasters(h, t)
-            wall.append(time.perf_counter() - w0)
-            cpu.append(time.process_time() - c0)
-        res[what] = (1e3 * np.median(wall), 1e3 * np.mean(wall), 1e3 * np.mean(cpu))
-    res["targets"] = float(np.mean([(t != NO_VEHICLE).sum() for _, t in cases]))
-    res["vehicles"] = float(np.mean([h.latest.ids.size for h, _ in cases]))
+        ego = int(h.latest.ids[rng.integers(h.latest.ids.size)])
+        for d in range(walk):
+            if ego not in h.latest.ids:
+                break
+            t = _six_neighbours(h.latest, ego)
+            cold._pool = _FramePool(cold.bev.rows, cold.bev.cols)
+            for name, prov, call in (("features", warm, warm.features), ("rasters", rast, None),
+                                     ("features, nothing reused", cold, cold.features)):  # fmt: skip
+                w0, c0 = time.perf_counter(), time.process_time()
+                if call is None:
+                    prov.rasters(h, t)
+                else:
+                    call(h, -1, t)
+                if d > 0:  # the first decision of a walk draws every frame in every provider
+                    times[name][0].append(time.perf_counter() - w0)
+                    times[name][1].append(time.process_time() - c0)
+            if d > 0:
+                targets.append((t != NO_VEHICLE).sum())
+                vehicles.append(h.latest.ids.size)
+            for k in (1, 2):
+                h.append(_snapshot(ss, g + 2 * d + k))
+    res = {k: (1e3 * np.median(w), 1e3 * np.mean(w), 1e3 * np.mean(c)) for k, (w, c) in times.items()}
+    res["targets"] = float(np.mean(targets))
+    res["vehicles"] = float(np.mean(vehicles))
     return res
 
 
@@ -135,21 +148,24 @@ def part2(checkpoint: Path, decisions: int, rounds: int) -> dict | None:
         envs[state] = gym.make("pdrl/Highway-v0", **kw).unwrapped
     rng = np.random.default_rng(0)
     t_run = dict.fromkeys(envs, 0.0)
+    c_run = dict.fromkeys(envs, 0.0)
     n_dec = dict.fromkeys(envs, 0)
     for r in range(rounds):
         for state, env in envs.items():
             env.reset(seed=r)
-            t0 = time.perf_counter()
-            t_reset = 0.0
+            t0, c0 = time.perf_counter(), time.process_time()
+            t_reset = c_reset = 0.0
             for _ in range(decisions):
                 _, _, term, trunc, _ = env.step(int(rng.integers(3)))
                 if term or trunc:
-                    tr = time.perf_counter()
+                    tr, cr = time.perf_counter(), time.process_time()
                     env.reset()
                     t_reset += time.perf_counter() - tr
+                    c_reset += time.process_time() - cr
             t_run[state] += time.perf_counter() - t0 - t_reset
+            c_run[state] += time.process_time() - c0 - c_reset
             n_dec[state] += decisions
-    return {s: n_dec[s] / t_run[s] for s in envs}
+    return {s: (n_dec[s] / t_run[s], n_dec[s] / c_run[s]) for s in envs}
 
 
 def main() -> int:
@@ -157,7 +173,7 @@ def main() -> int:
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--decisions", type=int, default=400, help="decisions timed in part 1")
     ap.add_argument("--env-decisions", type=int, default=200, help="decisions per env and round in part 2")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--skip-env", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -165,21 +181,24 @@ def main() -> int:
     provider = PredictedProvider(ckpt)
     ss, source = _samples()
     print(f"checkpoint: {ckpt} ({how}); raster {provider.bev.shape}; data: {source}; torch threads 1")
-    r = part1(provider, ss, args.decisions)
-    f, ra = r["features"], r["rasters"]
+    r = part1(ckpt, ss, args.decisions)
+    f, ra, fc = r["features"], r["rasters"], r["features, nothing reused"]
     print(f"\nper decision ({r['targets']:.1f} targets of 6 on average, {r['vehicles']:.0f} vehicles per snapshot, "
           f"10 snapshots):")  # fmt: skip
     print(f"  {'':<24} {'median ms':>10} {'mean ms':>10} {'CPU ms':>10}")
     print(f"  {'rasterise':<24} {ra[0]:10.3f} {ra[1]:10.3f} {ra[2]:10.3f}")
     print(f"  {'rasterise + predict':<24} {f[0]:10.3f} {f[1]:10.3f} {f[2]:10.3f}")
+    print(f"  {'  nothing reused':<24} {fc[0]:10.3f} {fc[1]:10.3f} {fc[2]:10.3f}   (frames of earlier decisions not kept)")
     print(f"  budget {BUDGET_MS} ms: median / budget = {f[0] / BUDGET_MS:.2f}, CPU / budget = {f[2] / BUDGET_MS:.2f}"
           f"  -> {'OK' if min(f[0], f[2]) <= BUDGET_MS else 'OVER'}")  # fmt: skip
     if not args.skip_env:
         d = part2(ckpt, args.env_decisions, args.rounds)
         if d:
-            ratio = d["predicted"] / d["ground_truth"]
-            print(f"\nenv decisions/s: ground_truth {d['ground_truth']:.0f}, predicted {d['predicted']:.0f}; "
-                  f"ratio {ratio:.2f} (target >= 0.5) -> {'OK' if ratio >= 0.5 else 'UNDER'}")  # fmt: skip
+            for k, what in ((0, "wall"), (1, "CPU")):
+                gt, pr = d["ground_truth"][k], d["predicted"][k]
+                print(f"\nenv decisions/s by {what} time: ground_truth {gt:.0f}, predicted {pr:.0f}; ratio "
+                      f"{pr / gt:.2f} (target >= 0.5) -> {'OK' if pr / gt >= 0.5 else 'UNDER'}", end="")  # fmt: skip
+            print()
     return 0
 
 

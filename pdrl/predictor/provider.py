@@ -16,7 +16,6 @@ lane change is expected, like the ground truth.
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -29,17 +28,108 @@ from pdrl.predictor.model import InferenceCNN
 from pdrl.predictor.train import load_checkpoint
 
 
-def _frozen(net: InferenceCNN, shape: tuple[int, int, int], state_dim: int) -> torch.nn.Module:
-    """``net`` traced and frozen (TorchScript: no Python dispatch per op, about 10 % faster per
-    call); the batch size stays free. ``net`` itself where tracing fails."""
-    x = torch.zeros(2, *shape)
-    args = (x,) if state_dim == 0 else (x, torch.zeros(2, state_dim))
-    try:
-        with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 deprecates TorchScript
-            return torch.jit.freeze(torch.jit.trace(net, args))
-    except Exception:  # noqa: BLE001 - an optimisation only: the eager module computes the same
-        return net
+class _Head:
+    """:class:`InferenceCNN`'s layers after the convolutions, in numpy: the same function (to float
+    rounding) at a fraction of torch's per-call overhead on six samples. The quadrant pooling is one
+    gather of each window's cells (windows padded by repeating a cell: max is unchanged) and a max."""
+
+    def __init__(self, net: InferenceCNN) -> None:
+        b = {k: v.detach().numpy().copy() for k, v in net.named_buffers()}
+        self.w = b
+        self.d = net.cfg.dim
+        c2 = net.cfg.c2
+        fr, fc = net.fr, net.fc
+        self.hr, self.hc = fr // 2, fc // 2
+        if net.pool:
+            pr, pc = 2 * net.pooled[0], 2 * net.pooled[1]
+
+            def windows(n_in: int, n_out: int) -> list[np.ndarray]:  # torch's adaptive pooling windows
+                return [np.arange((i * n_in) // n_out, -(-((i + 1) * n_in) // n_out)) for i in range(n_out)]
+
+            wins = [(r[:, None] * fc + c[None, :]).ravel() for r in windows(fr, pr) for c in windows(fc, pc)]
+            k = max(w.size for w in wins)
+            self.gather = np.stack([np.resize(w, k) for w in wins])  # (pr * pc, k) flat cell indices
+        else:
+            self.gather = None
+        self.c2 = c2
+
+    def __call__(self, f: np.ndarray, state: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        w, d, B = self.w, self.d, f.shape[0]
+        hr, hc = self.hr, self.hc
+        if self.gather is not None:
+            p = f.reshape(B, self.c2, -1)[:, :, self.gather].max(axis=3).reshape(B, -1)
+        else:
+            p = f.reshape(B, -1)
+        centre = f[:, :, hr - 1 : hr + 1, hc - 1 : hc + 1].reshape(B, -1)
+        qt = np.concatenate([p, centre], axis=1) @ w["w_proj"]
+        qt += w["b_proj"]
+        np.maximum(qt, 0.0, out=qt)
+        q, t = qt[:, : 4 * d].reshape(B, 4, d), qt[:, 4 * d :]
+        a = q @ w["w_k"]
+        a += w["b_k"]
+        a += (t @ w["w_q"])[:, None, :]
+        score = (np.tanh(a, out=a) @ w["w_v"]).reshape(B, 4)
+        score = np.exp(score - score.max(axis=1, keepdims=True))
+        att = score / score.sum(axis=1, keepdims=True)
+        ctx = np.matmul(att[:, None, :], q).reshape(B, d)
+        h = np.concatenate([t, ctx] if state is None else [t, ctx, state], axis=1) @ w["w_h"]
+        h += w["b_h"]
+        np.maximum(h, 0.0, out=h)
+        out = h @ w["w_out"]
+        out += w["b_out"]
+        logit = out[:, :3]
+        e = np.exp(logit - logit.max(axis=1, keepdims=True))
+        return e / e.sum(axis=1, keepdims=True), np.clip(out[:, 3], 0.0, HORIZON)
+
+
+def _conv_stack(net: InferenceCNN):
+    """``x -> feature map``: :class:`InferenceCNN`'s convolutions with in-place ReLUs (eager: on
+    these small batches TorchScript's frozen graph measured slower)."""
+    F = torch.nn.functional
+    convs = [(getattr(net, f"w{i}"), getattr(net, f"b{i}"), st, pd) for i, (st, pd) in enumerate(net.conv_args)]
+
+    def features(x: torch.Tensor) -> torch.Tensor:
+        for w, b, st, pd in convs:
+            x = torch.relu_(F.conv2d(x, w, b, st, pd))
+        return x
+
+    return features
+
+
+class _FramePool:
+    """Occupancy frames drawn at earlier decisions, reused while their snapshot is in the history.
+
+    A frame is keyed by (snapshot, target id, window row): its window follows the target along the
+    road at that snapshot and sits at the target's newest (row-rounded) lateral centre, so a target
+    that keeps its row needs only the frames of the snapshots taken since the last decision."""
+
+    def __init__(self, rows: int, cols: int, capacity: int = 96) -> None:
+        self.data = np.zeros((capacity, rows, cols), dtype=np.float32)
+        self.free = list(range(capacity - 1, -1, -1))
+        self.slot: dict[tuple[int, int, int], int] = {}
+        self.snaps: dict[int, tuple[object, list]] = {}  # id(snapshot) -> (snapshot kept alive, its keys)
+
+    def retain(self, snaps) -> list[int]:
+        """Forget the frames of snapshots no longer in ``snaps``; returns the snapshots' keys."""
+        sids = [id(s) for s in snaps]
+        live = set(sids)
+        for sid in [k for k in self.snaps if k not in live]:
+            for key in self.snaps.pop(sid)[1]:
+                self.free.append(self.slot.pop(key))
+        for sid, s in zip(sids, snaps, strict=True):
+            if sid not in self.snaps:
+                self.snaps[sid] = (s, [])
+        return sids
+
+    def alloc(self, key: tuple[int, int, int]) -> int:
+        if not self.free:
+            n = self.data.shape[0]
+            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
+            self.free = list(range(2 * n - 1, n - 1, -1))
+        j = self.free.pop()
+        self.slot[key] = j
+        self.snaps[key[0]][1].append(key)
+        return j
 
 
 class PredictedProvider:
@@ -54,13 +144,17 @@ class PredictedProvider:
         when no scenario manifest says it (default: read at reset, else 3)."""
         self.checkpoint_path = Path(checkpoint_path)
         self.model, self.bev, payload = load_checkpoint(self.checkpoint_path)
-        self.net = _frozen(InferenceCNN(self.model), self.bev.shape, self.model.cfg.state_dim)
+        net = InferenceCNN(self.model)
+        self.convs = _conv_stack(net)
+        self.head = _Head(net)
         self.epoch = payload.get("epoch")
         if threads is not None:
             torch.set_num_threads(threads)
         self._default_lanes = lanes
         self.lanes = lanes if lanes is not None else 3
         self._buf = np.zeros((6, *self.bev.shape), dtype=np.float32)
+        self._pool = _FramePool(self.bev.rows, self.bev.cols)
+        self._lane_rows: dict[tuple[int, int], np.ndarray] = {}
 
     def reset(self, scenario_dir: str, seed: int | None = None) -> None:
         m = Path(scenario_dir) / "manifest.json"
@@ -112,16 +206,47 @@ class PredictedProvider:
                 gone = trow[:, f] < 0
                 trow[gone, f] = trow[gone, f - 1]
                 src[gone, f] = src[gone, f - 1]
-        cnt = counts[src.ravel()]
-        owner = np.repeat(np.arange(m * F), cnt)
-        local = np.arange(owner.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        rows = start[src.ravel()][owner] + local
-        sample, frame = np.divmod(owner, F)
-        out = bevmod.render(
-            self.bev, n=m, sample=sample, frame=frame, cx=x[rows] - 0.5 * length[rows], cy=y[rows],
-            length=length[rows], width=width[rows], centre_x=x[trow] - 0.5 * length[trow],
-            centre_y=y[trow[:, -1]], lanes=np.full(m, self.lanes), out=self._buf[:m],
-        )  # fmt: skip
+        # frames: drawn once per (snapshot, target, window row), then reused (_FramePool)
+        cfg = self.bev
+        tid = tid[present]
+        cy = bevmod.window_centre_y(cfg, y[trow[:, -1]])
+        ykey = np.round(cy * cfg.px_per_m_y).astype(np.int64)
+        pool = self._pool
+        sids = pool.retain(snaps)
+        use = np.empty((m, F), dtype=np.int64)
+        miss: list[tuple[int, int, int]] = []
+        for i in range(m):
+            t, yk = int(tid[i]), int(ykey[i])
+            for f in range(F):
+                key = (sids[src[i, f]], t, yk)
+                j = pool.slot.get(key)
+                if j is None:
+                    j = pool.alloc(key)
+                    miss.append((j, i, f))
+                use[i, f] = j
+        if miss:
+            mj, mi, mf = (np.array(v, dtype=np.int64) for v in zip(*miss, strict=True))
+            data = pool.data
+            data[mj] = 0.0
+            ms = src[mi, mf]
+            cnt = counts[ms]
+            owner = np.repeat(np.arange(mj.size), cnt)
+            local = np.arange(owner.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            rows = start[ms][owner] + local
+            tr = trow[mi, mf]
+            bevmod.draw_frames(
+                cfg, data, mj[owner], x[rows] - 0.5 * length[rows], y[rows], length[rows], width[rows],
+                (x[tr] - 0.5 * length[tr])[owner], cy[mi][owner],
+            )  # fmt: skip
+        out = self._buf[:m]
+        data = pool.data
+        for i in range(m):
+            data.take(use[i], axis=0, out=out[i, :F])
+            key = (self.lanes, int(ykey[i]))
+            prof = self._lane_rows.get(key)
+            if prof is None:
+                prof = self._lane_rows[key] = bevmod.lane_rows(cfg, self.lanes, cy[i : i + 1])[0]
+            out[i, F] = prof[:, None]
         state = None
         if with_state:  # the state vector at the newest snapshot (candidates: its vehicles)
             lane = np.concatenate([s.lane for s in snaps]).astype(np.int64)
@@ -145,9 +270,8 @@ class PredictedProvider:
         if slots.size == 0:
             return feats
         with torch.inference_mode():
-            xt = torch.from_numpy(x)
-            prob, ttlc = self.net(xt) if state is None else self.net(xt, torch.from_numpy(state))
-        prob, ttlc = prob.numpy(), ttlc.numpy()
+            f = self.convs(torch.from_numpy(x)).numpy()
+        prob, ttlc = self.head(f, state)
         feats[slots, :3] = prob
         feats[slots, 3] = np.minimum(
             np.maximum(prob[:, 0] * HORIZON + (1.0 - prob[:, 0]) * ttlc, 0.0), HORIZON

@@ -122,3 +122,46 @@ def test_missing_or_foreign_checkpoint(tmp_path):
     torch.save({"format": "something-else"}, tmp_path / "x.pt")
     with pytest.raises(ValueError, match="not a predictor checkpoint"):
         PredictedProvider(tmp_path / "x.pt")
+
+
+def test_frames_reused_across_decisions_equal_fresh_ones(checkpoint, samples, monkeypatch):
+    """A provider that slides along one history (two snapshots per decision, frames reused from its
+    pool, targets coming and going) gives exactly what a fresh provider gives at every decision, and
+    draws only the new snapshots' frames of targets it already knows."""
+    from pdrl.predictor import bev as bevmod
+
+    ss = samples
+    G = ss.frame_start.size - 1
+    kept = PredictedProvider(checkpoint)
+    drawn = []
+    real = bevmod.draw_frames
+
+    def counting(cfg, stack, plane, *args):
+        if stack is kept._pool.data:
+            drawn.append(np.unique(plane).size)
+        return real(cfg, stack, plane, *args)
+
+    monkeypatch.setattr(bevmod, "draw_frames", counting)
+    h = History(maxlen=10, period=0.2)
+    g0 = G // 3
+    per_decision = []
+    for g in range(g0, g0 + 60):
+        h.append(snapshot(ss, g))
+        if (g - g0) % 2 or len(h) < 10:
+            continue
+        ids = np.sort(h.latest.ids)
+        targets = np.full(6, NO_VEHICLE)
+        targets[[0, 2, 3, 5][: min(4, ids.size)]] = ids[:4]  # the lowest ids: stable, sometimes replaced
+        drawn.clear()
+        got = kept.features(h, -1, targets)
+        per_decision.append((sum(drawn), int((targets != NO_VEHICLE).sum())))
+        want = PredictedProvider(checkpoint).features(h, -1, targets)
+        np.testing.assert_array_equal(got, want)
+        x_kept, _ = kept.rasters(h, targets)
+        x_fresh, _ = PredictedProvider(checkpoint).rasters(h, targets)
+        np.testing.assert_array_equal(x_kept, x_fresh)
+    assert len(per_decision) >= 20
+    # after the first decision mostly 2 new frames per target (a new target or row costs up to 10)
+    assert np.median([d / t for d, t in per_decision[1:]]) <= 2, per_decision
+    assert per_decision[0][0] == 10 * per_decision[0][1]  # the first decision draws every frame
+    assert len(kept._pool.slot) <= 10 * 6 * 3  # frames of snapshots that left the history are freed
