@@ -4,11 +4,11 @@ Part 1 times ``PredictedProvider.features`` on realistic histories (ten 5 Hz sna
 vehicle, six neighbour targets of a random ego, walked decision by decision: two new snapshots each,
 as in the env) drawn from the synthetic test split when it is converted (else from toy traffic),
 split into rasterising and the forward pass, as wall time and as this process's CPU time (the
-machine is shared: CPU time is the steadier figure); also without the frames kept from earlier
-decisions (the cost of a decision whose targets are all new). Target: <= 2 ms per decision.
+machine is shared: CPU time is the steadier figure). Target: <= 2 ms per decision.
 
 Part 2 (when the env is installed) runs the env with random actions, ``state='ground_truth'`` and
-``state='predicted'`` interleaved in rounds, and prints the decisions/s ratio (target >= 0.5).
+``state='predicted'`` interleaved in rounds (in round r both drive the episodes of seed r with the
+same actions), and prints the decisions/s ratio (target >= 0.5).
 
     PYTHONPATH=. python benchmarks/predictor_speed.py [--checkpoint runs/.../best.pt] [--decisions 400]
 """
@@ -89,14 +89,15 @@ def _six_neighbours(snap: Snapshot, ego: int) -> np.ndarray:
 
 def part1(checkpoint: Path, ss: SampleSet, n: int, seed: int = 0, walk: int = 20) -> dict:
     """Walks of ``walk`` decisions (two 5 Hz snapshots each, as in the env) behind random egos; per
-    decision the six neighbours' features from a provider that keeps its frame pool (as in the env),
-    its rasters alone, and the features from a provider whose pool is emptied first (nothing reused)."""
-    from pdrl.predictor.provider import _FramePool
-
+    decision the six neighbours' features and, separately, their rasters alone."""
     rng = np.random.default_rng(seed)
     G = ss.frame_start.size - 1
-    warm, rast, cold = (PredictedProvider(checkpoint) for _ in range(3))
-    times = {"features": ([], []), "rasters": ([], []), "features, nothing reused": ([], [])}
+    prov = PredictedProvider(checkpoint)
+    times = {"features": ([], []), "rasters": ([], [])}
+    h0 = History(maxlen=10, period=0.2)
+    for k in range(10):  # warm up (the compiled rasteriser loads on its first call)
+        h0.append(_snapshot(ss, 10 + k))
+    prov.features(h0, -1, h0.latest.ids[:6])
     targets, vehicles = [], []
     while len(targets) < n:
         g = int(rng.integers(10, G - 2 * walk))
@@ -110,20 +111,16 @@ def part1(checkpoint: Path, ss: SampleSet, n: int, seed: int = 0, walk: int = 20
             if ego not in h.latest.ids:
                 break
             t = _six_neighbours(h.latest, ego)
-            cold._pool = _FramePool(cold.bev.rows, cold.bev.cols)
-            for name, prov, call in (("features", warm, warm.features), ("rasters", rast, None),
-                                     ("features, nothing reused", cold, cold.features)):  # fmt: skip
+            for name in times:
                 w0, c0 = time.perf_counter(), time.process_time()
-                if call is None:
+                if name == "rasters":
                     prov.rasters(h, t)
                 else:
-                    call(h, -1, t)
-                if d > 0:  # the first decision of a walk draws every frame in every provider
-                    times[name][0].append(time.perf_counter() - w0)
-                    times[name][1].append(time.process_time() - c0)
-            if d > 0:
-                targets.append((t != NO_VEHICLE).sum())
-                vehicles.append(h.latest.ids.size)
+                    prov.features(h, -1, t)
+                times[name][0].append(time.perf_counter() - w0)
+                times[name][1].append(time.process_time() - c0)
+            targets.append((t != NO_VEHICLE).sum())
+            vehicles.append(h.latest.ids.size)
             for k in (1, 2):
                 h.append(_snapshot(ss, g + 2 * d + k))
     res = {k: (1e3 * np.median(w), 1e3 * np.mean(w), 1e3 * np.mean(c)) for k, (w, c) in times.items()}
@@ -146,12 +143,17 @@ def part2(checkpoint: Path, decisions: int, rounds: int) -> dict | None:
         if state == "predicted":
             kw["predictor_checkpoint"] = str(checkpoint)
         envs[state] = gym.make("pdrl/Highway-v0", **kw).unwrapped
-    rng = np.random.default_rng(0)
+    for env in envs.values():  # warm up: scenario caches, the compiled rasteriser, torch's kernels
+        env.reset(seed=10_000)
+        for _ in range(20):
+            if any(env.step(0)[2:4]):
+                env.reset()
     t_run = dict.fromkeys(envs, 0.0)
     c_run = dict.fromkeys(envs, 0.0)
     n_dec = dict.fromkeys(envs, 0)
-    for r in range(rounds):
+    for r in range(rounds):  # both envs drive the same episodes with the same actions (paired)
         for state, env in envs.items():
+            rng = np.random.default_rng(r)
             env.reset(seed=r)
             t0, c0 = time.perf_counter(), time.process_time()
             t_reset = c_reset = 0.0
@@ -172,8 +174,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--decisions", type=int, default=400, help="decisions timed in part 1")
-    ap.add_argument("--env-decisions", type=int, default=200, help="decisions per env and round in part 2")
-    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--env-decisions", type=int, default=150, help="decisions per env and round in part 2")
+    ap.add_argument("--rounds", type=int, default=12, help="rounds of part 2 (round r: episodes from seed r)")
     ap.add_argument("--skip-env", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -182,13 +184,12 @@ def main() -> int:
     ss, source = _samples()
     print(f"checkpoint: {ckpt} ({how}); raster {provider.bev.shape}; data: {source}; torch threads 1")
     r = part1(ckpt, ss, args.decisions)
-    f, ra, fc = r["features"], r["rasters"], r["features, nothing reused"]
+    f, ra = r["features"], r["rasters"]
     print(f"\nper decision ({r['targets']:.1f} targets of 6 on average, {r['vehicles']:.0f} vehicles per snapshot, "
           f"10 snapshots):")  # fmt: skip
     print(f"  {'':<24} {'median ms':>10} {'mean ms':>10} {'CPU ms':>10}")
     print(f"  {'rasterise':<24} {ra[0]:10.3f} {ra[1]:10.3f} {ra[2]:10.3f}")
     print(f"  {'rasterise + predict':<24} {f[0]:10.3f} {f[1]:10.3f} {f[2]:10.3f}")
-    print(f"  {'  nothing reused':<24} {fc[0]:10.3f} {fc[1]:10.3f} {fc[2]:10.3f}   (frames of earlier decisions not kept)")
     print(f"  budget {BUDGET_MS} ms: median / budget = {f[0] / BUDGET_MS:.2f}, CPU / budget = {f[2] / BUDGET_MS:.2f}"
           f"  -> {'OK' if min(f[0], f[2]) <= BUDGET_MS else 'OVER'}")  # fmt: skip
     if not args.skip_env:

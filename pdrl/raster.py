@@ -22,10 +22,15 @@ vanishes at coarse resolutions; ``antialias=True`` scales the value by the
 fraction of the pixel's area the box covers (exact for axis-aligned boxes: the
 product of the row and column overlaps). Where boxes overlap, the larger value
 wins. The work is proportional to the number of pixels drawn, not the image size.
+
+:func:`draw_boxes` runs a numba-compiled loop over the boxes' pixels (compiled once, cached on
+disk); :func:`draw_boxes_numpy` is the same computation in vectorised numpy, kept as the
+reference the compiled one is tested against (bit for bit).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from sumo_net import LANE_WIDTH
@@ -33,6 +38,7 @@ from sumo_net import LANE_WIDTH
 __all__ = [
     "box_centre_x",
     "draw_boxes",
+    "draw_boxes_numpy",
     "crop",
     "lane_markings",
     "lane_profile",
@@ -133,7 +139,66 @@ def rasterize_boxes(
 
 def draw_boxes(out, cx, cy, length, width, x0, y0, px_per_m_x, px_per_m_y, plane, vals, antialias):
     """:func:`rasterize_boxes` on checked arguments: float64 (n,) arrays (``x0``/``y0`` too), ``plane``
-    int64 (n,) in range or None for a 2-D ``out``, ``vals`` float64 (n,) or None (all 1)."""
+    int64 (n,) in range or None for a 2-D ``out``, ``vals`` float64 (n,) or None (all 1). ``out`` must
+    be C-contiguous float32 for the compiled kernel (otherwise the numpy reference draws it)."""
+    if out.dtype != np.float32 or not out.flags.c_contiguous:
+        return draw_boxes_numpy(out, cx, cy, length, width, x0, y0, px_per_m_x, px_per_m_y, plane, vals, antialias)
+    rows, cols = out.shape[-2:]
+    n = cx.shape[0]
+    offset = np.zeros(n, np.int64) if plane is None else plane * (rows * cols)
+    _draw_kernel(out.reshape(-1), rows, cols, cx, cy, length, width, x0, y0, float(px_per_m_x),
+                 float(px_per_m_y), offset, np.ones(0) if vals is None else vals, vals is not None,
+                 bool(antialias))  # fmt: skip
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _span(lo, hi, size, antialias):  # noqa: ANN001 - numba
+    if antialias:
+        start, stop = np.floor(lo), np.ceil(hi)
+    else:
+        start, stop = np.ceil(lo - 0.5), np.ceil(hi - 0.5)
+        if stop <= start and hi > lo:  # thinner than a pixel, covering no pixel centre: its own pixel
+            start = np.floor(0.5 * (lo + hi))
+            stop = start + 1.0
+    a = int(min(max(start, 0.0), float(size)))
+    b = int(min(max(stop, 0.0), float(size)))
+    return a, max(a, b)
+
+
+@numba.njit(cache=True, nogil=True)
+def _draw_kernel(flat, rows, cols, cx, cy, length, width, x0, y0, ppx, ppy, offset, vals, has_vals,
+                 antialias):  # fmt: skip  # noqa: ANN001 - numba
+    one = np.float32(1.0)
+    for i in range(cx.shape[0]):
+        c_lo = (cx[i] - 0.5 * length[i] - x0[i]) * ppx
+        c_hi = (cx[i] + 0.5 * length[i] - x0[i]) * ppx
+        r_lo = (y0[i] - cy[i] - 0.5 * width[i]) * ppy
+        r_hi = (y0[i] - cy[i] + 0.5 * width[i]) * ppy
+        c0, c1 = _span(c_lo, c_hi, cols, antialias)
+        r0, r1 = _span(r_lo, r_hi, rows, antialias)
+        if r1 <= r0 or c1 <= c0:
+            continue
+        for r in range(r0, r1):
+            if antialias:
+                wr = np.float32(min(max(min(r_hi, r + 1.0) - max(r_lo, float(r)), 0.0), 1.0))
+            else:
+                wr = one
+            if has_vals:
+                wr = wr * np.float32(vals[i])
+            base = offset[i] + r * cols
+            for c in range(c0, c1):
+                if antialias:
+                    wc = np.float32(min(max(min(c_hi, c + 1.0) - max(c_lo, float(c)), 0.0), 1.0))
+                else:
+                    wc = one
+                v = wr * wc
+                if v > flat[base + c]:
+                    flat[base + c] = v
+
+
+def draw_boxes_numpy(out, cx, cy, length, width, x0, y0, px_per_m_x, px_per_m_y, plane, vals, antialias):
+    """:func:`draw_boxes` in vectorised numpy (the reference of the compiled kernel)."""
     rows, cols = out.shape[-2:]
     # box edges in pixel units: columns from x, rows from y reversed
     c_lo = (cx - 0.5 * length - x0) * px_per_m_x

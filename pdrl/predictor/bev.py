@@ -9,11 +9,8 @@ One sample is ``(frames + 1, rows, cols)`` float32 in [0, 1]:
 - channel ``frames``: the lane lines.
 
 Across the road every frame of a sample shares one window, centred on the
-target's lateral centre at the newest frame rounded to a whole pixel row, so the
-target's lateral drift against the lane lines shows over the history (the
-target's box keeps its sub-pixel position inside the window). The rounding lets
-the env's provider draw each (instant, target) frame once and reuse it at the
-following decisions while the target keeps its row. Pixels follow ``pdrl.raster``:
+target's lateral centre at the newest frame, so the target's lateral drift
+against the lane lines shows over the history. Pixels follow ``pdrl.raster``:
 columns grow with x (forwards), rows with -y (left is up). In the converted
 road frame all traffic already drives +x, so no sample needs mirroring. With
 ``antialias`` the pixel values are area coverages, which keeps sub-pixel
@@ -94,34 +91,6 @@ class BevConfig:
         return cls(**d)
 
 
-def window_centre_y(cfg: BevConfig, centre_y) -> np.ndarray:
-    """The window's lateral centre for a target at ``centre_y`` (m): rounded to whole pixel rows."""
-    return np.round(np.asarray(centre_y, dtype=np.float64) * cfg.px_per_m_y) / cfg.px_per_m_y
-
-
-def draw_frames(
-    cfg: BevConfig, stack: np.ndarray, plane, cx, cy, length, width, centre_x, centre_y
-) -> np.ndarray:
-    """Occupancy frames: box ``k`` (centre ``cx``/``cy``, ``length``/``width``, m) into
-    ``stack[plane[k]]`` (float32 (planes, rows, cols), zero or already holding boxes), whose window is
-    centred on ``centre_x[k]`` along and ``centre_y[k]`` (already :func:`window_centre_y`) across."""
-    f64 = np.float64
-    return draw_boxes(
-        stack, np.asarray(cx, f64), np.asarray(cy, f64), np.asarray(length, f64), np.asarray(width, f64),
-        np.asarray(centre_x, f64) - cfg.behind, np.asarray(centre_y, f64) + cfg.half_width, cfg.px_per_m_x,
-        cfg.px_per_m_y, np.asarray(plane, dtype=np.int64), None, cfg.antialias,
-    )  # fmt: skip
-
-
-def lane_rows(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
-    """The lane-line channel's rows (it is constant along the road): float32 (len(centre_y), rows) for
-    windows centred at ``centre_y`` (already :func:`window_centre_y`) on a ``lanes``-lane road."""
-    return lane_profile(
-        int(lanes), y0=np.asarray(centre_y, dtype=np.float64) + cfg.half_width, px_per_m_y=cfg.px_per_m_y,
-        rows=cfg.rows, antialias=cfg.antialias,
-    )  # fmt: skip
-
-
 def render(
     cfg: BevConfig,
     *,
@@ -143,8 +112,8 @@ def render(
     (ints, which sample and which history frame 0..frames-1), ``cx``/``cy`` box
     centres and ``length``/``width`` (m). ``centre_x`` (n, frames): each frame's
     window centre along the road (the target's box centre); ``centre_y`` (n,):
-    the target's lateral centre (the window's, rounded to rows); ``lanes`` (n,):
-    lane count of each sample's road. Returns float32 ``(n, frames + 1, rows, cols)``.
+    the window centre across; ``lanes`` (n,): lane count of each sample's road.
+    Returns float32 ``(n, frames + 1, rows, cols)``.
     """
     F, C, R, W = cfg.frames, cfg.channels, cfg.rows, cfg.cols
     if out is None:
@@ -156,16 +125,28 @@ def render(
     if n == 0:
         return out
     centre_x = np.asarray(centre_x, dtype=np.float64).reshape(n, F)
-    centre_y = window_centre_y(cfg, np.asarray(centre_y, dtype=np.float64).reshape(n))
+    centre_y = np.asarray(centre_y, dtype=np.float64).reshape(n)
     sample = np.asarray(sample, dtype=np.int64)
     frame = np.asarray(frame, dtype=np.int64)
-    if sample.size:  # every box into its sample's window (those outside it draw nothing)
-        draw_frames(cfg, out.reshape(n * C, R, W), sample * C + frame, cx, cy, length, width,
-                    centre_x[sample, frame], centre_y[sample])  # fmt: skip
+    stack = out.reshape(n * C, R, W)
+    if sample.size:
+        # every box into its sample's window (those outside it cover no pixel and draw nothing)
+        f64 = np.float64
+        draw_boxes(
+            stack, np.asarray(cx, f64), np.asarray(cy, f64), np.asarray(length, f64), np.asarray(width, f64),
+            centre_x[sample, frame] - cfg.behind, centre_y[sample] + cfg.half_width, cfg.px_per_m_x,
+            cfg.px_per_m_y, sample * C + frame, None, cfg.antialias,
+        )  # fmt: skip
     lanes = np.broadcast_to(np.asarray(lanes, dtype=np.int64), (n,))
     for count in np.unique(lanes):
         idx = np.flatnonzero(lanes == count)
-        prof = lane_rows(cfg, int(count), centre_y[idx])
+        prof = lane_profile(
+            int(count),
+            y0=centre_y[idx] + cfg.half_width,
+            px_per_m_y=cfg.px_per_m_y,
+            rows=R,
+            antialias=cfg.antialias,
+        )
         if idx.size == n:
             out[:, F] = prof[:, :, None]
         else:

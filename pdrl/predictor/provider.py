@@ -96,42 +96,6 @@ def _conv_stack(net: InferenceCNN):
     return features
 
 
-class _FramePool:
-    """Occupancy frames drawn at earlier decisions, reused while their snapshot is in the history.
-
-    A frame is keyed by (snapshot, target id, window row): its window follows the target along the
-    road at that snapshot and sits at the target's newest (row-rounded) lateral centre, so a target
-    that keeps its row needs only the frames of the snapshots taken since the last decision."""
-
-    def __init__(self, rows: int, cols: int, capacity: int = 96) -> None:
-        self.data = np.zeros((capacity, rows, cols), dtype=np.float32)
-        self.free = list(range(capacity - 1, -1, -1))
-        self.slot: dict[tuple[int, int, int], int] = {}
-        self.snaps: dict[int, tuple[object, list]] = {}  # id(snapshot) -> (snapshot kept alive, its keys)
-
-    def retain(self, snaps) -> list[int]:
-        """Forget the frames of snapshots no longer in ``snaps``; returns the snapshots' keys."""
-        sids = [id(s) for s in snaps]
-        live = set(sids)
-        for sid in [k for k in self.snaps if k not in live]:
-            for key in self.snaps.pop(sid)[1]:
-                self.free.append(self.slot.pop(key))
-        for sid, s in zip(sids, snaps, strict=True):
-            if sid not in self.snaps:
-                self.snaps[sid] = (s, [])
-        return sids
-
-    def alloc(self, key: tuple[int, int, int]) -> int:
-        if not self.free:
-            n = self.data.shape[0]
-            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
-            self.free = list(range(2 * n - 1, n - 1, -1))
-        j = self.free.pop()
-        self.slot[key] = j
-        self.snaps[key[0]][1].append(key)
-        return j
-
-
 class PredictedProvider:
     """IntentionProvider backed by an attention-CNN checkpoint (``pdrl predictor train``)."""
 
@@ -153,8 +117,6 @@ class PredictedProvider:
         self._default_lanes = lanes
         self.lanes = lanes if lanes is not None else 3
         self._buf = np.zeros((6, *self.bev.shape), dtype=np.float32)
-        self._pool = _FramePool(self.bev.rows, self.bev.cols)
-        self._lane_rows: dict[tuple[int, int], np.ndarray] = {}
 
     def reset(self, scenario_dir: str, seed: int | None = None) -> None:
         m = Path(scenario_dir) / "manifest.json"
@@ -206,47 +168,16 @@ class PredictedProvider:
                 gone = trow[:, f] < 0
                 trow[gone, f] = trow[gone, f - 1]
                 src[gone, f] = src[gone, f - 1]
-        # frames: drawn once per (snapshot, target, window row), then reused (_FramePool)
-        cfg = self.bev
-        tid = tid[present]
-        cy = bevmod.window_centre_y(cfg, y[trow[:, -1]])
-        ykey = np.round(cy * cfg.px_per_m_y).astype(np.int64)
-        pool = self._pool
-        sids = pool.retain(snaps)
-        use = np.empty((m, F), dtype=np.int64)
-        miss: list[tuple[int, int, int]] = []
-        for i in range(m):
-            t, yk = int(tid[i]), int(ykey[i])
-            for f in range(F):
-                key = (sids[src[i, f]], t, yk)
-                j = pool.slot.get(key)
-                if j is None:
-                    j = pool.alloc(key)
-                    miss.append((j, i, f))
-                use[i, f] = j
-        if miss:
-            mj, mi, mf = (np.array(v, dtype=np.int64) for v in zip(*miss, strict=True))
-            data = pool.data
-            data[mj] = 0.0
-            ms = src[mi, mf]
-            cnt = counts[ms]
-            owner = np.repeat(np.arange(mj.size), cnt)
-            local = np.arange(owner.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            rows = start[ms][owner] + local
-            tr = trow[mi, mf]
-            bevmod.draw_frames(
-                cfg, data, mj[owner], x[rows] - 0.5 * length[rows], y[rows], length[rows], width[rows],
-                (x[tr] - 0.5 * length[tr])[owner], cy[mi][owner],
-            )  # fmt: skip
-        out = self._buf[:m]
-        data = pool.data
-        for i in range(m):
-            data.take(use[i], axis=0, out=out[i, :F])
-            key = (self.lanes, int(ykey[i]))
-            prof = self._lane_rows.get(key)
-            if prof is None:
-                prof = self._lane_rows[key] = bevmod.lane_rows(cfg, self.lanes, cy[i : i + 1])[0]
-            out[i, F] = prof[:, None]
+        cnt = counts[src.ravel()]
+        owner = np.repeat(np.arange(m * F), cnt)
+        local = np.arange(owner.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        rows = start[src.ravel()][owner] + local
+        sample, frame = np.divmod(owner, F)
+        out = bevmod.render(
+            self.bev, n=m, sample=sample, frame=frame, cx=x[rows] - 0.5 * length[rows], cy=y[rows],
+            length=length[rows], width=width[rows], centre_x=x[trow] - 0.5 * length[trow],
+            centre_y=y[trow[:, -1]], lanes=np.full(m, self.lanes), out=self._buf[:m],
+        )  # fmt: skip
         state = None
         if with_state:  # the state vector at the newest snapshot (candidates: its vehicles)
             lane = np.concatenate([s.lane for s in snaps]).astype(np.int64)

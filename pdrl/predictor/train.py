@@ -25,7 +25,7 @@ from pdrl.predictor.metrics import confusion, per_class
 from pdrl.predictor.model import AttentionCNN, ModelConfig, loss_fn
 
 CHECKPOINT_FORMAT = "pdrl-predictor"
-CHECKPOINT_VERSION = 2  # 2: the raster's lateral window centre is rounded to pixel rows
+CHECKPOINT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -154,8 +154,7 @@ def load_checkpoint(path: str | Path) -> tuple[AttentionCNN, BevConfig, dict]:
         )
     if payload.get("version") != CHECKPOINT_VERSION:
         raise ValueError(
-            f"{path}: checkpoint version {payload.get('version')}; expected {CHECKPOINT_VERSION} "
-            "(its model was trained on another raster layout: retrain it with `pdrl predictor train`)"
+            f"{path}: checkpoint version {payload.get('version')}; expected {CHECKPOINT_VERSION}"
         )
     bev = BevConfig.from_dict(payload["bev"])
     mcfg = ModelConfig.from_dict(payload["model"])

@@ -105,3 +105,25 @@ def test_mirroring_turns_the_other_carriageway():
     # per-window mirror flags
     both = crop(np.stack([a, b]), [20, 20], [50, 50], win, mirror=[False, True])
     np.testing.assert_array_equal(both[0][0], both[1][1])
+
+
+@pytest.mark.parametrize("antialias", [True, False])
+@pytest.mark.parametrize("with_values", [True, False])
+def test_compiled_kernel_equals_the_numpy_reference(antialias, with_values):
+    """The numba kernel behind draw_boxes draws bit for bit what the vectorised numpy version draws:
+    boxes partly outside, thinner than a pixel, overlapping, in several planes."""
+    from pdrl.raster import draw_boxes, draw_boxes_numpy
+
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        n = int(rng.integers(1, 150))
+        cx, cy = rng.uniform(-20, 150, n), rng.uniform(-5, 25, n)
+        length, width = rng.uniform(0.1, 20, n), rng.uniform(0.05, 3, n)
+        x0, y0 = rng.uniform(-5, 5, n), rng.uniform(15, 25, n)
+        plane = rng.integers(0, 4, n)
+        vals = rng.uniform(0.1, 1, n) if with_values else None
+        got, want = (np.zeros((4, 40, 128), np.float32) for _ in range(2))
+        draw_boxes(got, cx, cy, length, width, x0, y0, 1.0, 2.0, plane, vals, antialias)
+        draw_boxes_numpy(want, cx, cy, length, width, x0, y0, 1.0, 2.0, plane, vals, antialias)
+        np.testing.assert_array_equal(got, want)
+        assert got.any()
