@@ -34,12 +34,12 @@ class BevConfig:
     """History frames stacked (oldest first)."""
     period: float = 0.2
     """Time between history frames (s); 0.2 s = 5 Hz."""
-    behind: float = 64.0
+    behind: float = 48.0
     """Window length behind the target's box centre (m)."""
-    ahead: float = 64.0
+    ahead: float = 48.0
     """Window length ahead of the target's box centre (m)."""
-    half_width: float = 10.0
-    """Window half-width across the road (m)."""
+    half_width: float = 8.0
+    """Window half-width across the road (m): the target's lane and two lanes either side."""
     px_per_m_x: float = 1.0
     """Pixels per metre along the road."""
     px_per_m_y: float = 2.0
