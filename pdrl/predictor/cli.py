@@ -40,6 +40,14 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--state-inputs", action=argparse.BooleanOptionalAction, default=d.state_inputs,
                    help="join the state vector (the MLP baseline's inputs) to the heads' input; "
                         "--no-state-inputs: the raster only, as in the paper")  # fmt: skip
+    t.add_argument("--track-cols", type=int, default=d.track_cols,
+                   help="track branch: the target's lateral profile per frame from this many middle "
+                        "raster columns (0: off)")  # fmt: skip
+    t.add_argument("--ema-decay", type=float, default=d.ema_decay,
+                   help="validate and save an exponential moving average of the weights (decay per step; "
+                        "0: the raw weights)")  # fmt: skip
+    t.add_argument("--redraw-lk", action=argparse.BooleanOptionalAction, default=d.redraw_lk,
+                   help="a fresh lane-keep undersample of the training split every epoch")
     t.add_argument("--runs", type=Path, default=Path("runs"), help="parent of the run directory")
     t.add_argument("--run-dir", type=Path, default=None, help="exact run directory (default: a new one)")
     t.add_argument("--evaluate", action="store_true", help="evaluate best.pt on the test split afterwards")
@@ -75,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             bev=BevConfig(behind=args.behind, ahead=args.ahead, half_width=args.half_width, px_per_m_y=args.px_per_m_y),
             c1=args.c1, c2=args.c2, state_inputs=args.state_inputs, dropout=args.dropout,
             weight_decay=args.weight_decay, jitter_x=args.jitter_x, jitter_y=args.jitter_y,
+            ema_decay=args.ema_decay, redraw_lk=args.redraw_lk, track_cols=args.track_cols,
         )  # fmt: skip
         runs = args.runs if args.runs.is_absolute() else root / args.runs
         run_dir = train(

@@ -56,6 +56,12 @@ class ModelConfig:
     state_dim: int = 0
     """Length of an optional state vector (``dataset.state_vector``) joined to the heads' input;
     0: the raster only."""
+    track_cols: int = 0
+    """Track branch: the mean of the raster's middle ``track_cols`` columns (the target's own box) of
+    every occupancy channel, i.e. the target's lateral profile at each history frame, projected to
+    ``track_dim`` and joined to the heads' input; 0: no track branch."""
+    track_dim: int = 32
+    """Width of the track branch's features."""
 
     def __post_init__(self) -> None:
         # patch, then stride 2, then two halves per axis, and 2 x 2 target cells in the middle
@@ -65,6 +71,16 @@ class ModelConfig:
                     f"ModelConfig: {name} ({size}) must be a multiple of {patch * 4} and >= {patch * 8} "
                     f"(patch {patch} x stride 2 x two quadrants)"
                 )
+
+        if not 0 <= self.track_cols <= self.cols or self.track_cols % 2 or self.track_dim < 1:
+            raise ValueError(
+                f"ModelConfig: track_cols ({self.track_cols}) must be even and in [0, cols], track_dim >= 1"
+            )
+
+    @property
+    def track_span(self) -> tuple[int, int]:
+        """First and last + 1 column of the track branch's strip."""
+        return self.cols // 2 - self.track_cols // 2, self.cols // 2 + self.track_cols // 2
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -107,8 +123,11 @@ class AttentionCNN(nn.Module):
         self.att_k = nn.Linear(cfg.dim, cfg.dim)
         self.att_v = nn.Linear(cfg.dim, 1, bias=False)
         self.drop = nn.Dropout(cfg.dropout)
+        track = cfg.track_dim if cfg.track_cols else 0
+        if cfg.track_cols:
+            self.track = nn.Linear((cfg.channels - 1) * cfg.rows, cfg.track_dim)
         self.hidden = nn.Sequential(
-            nn.Linear(2 * cfg.dim + cfg.state_dim, cfg.dim), nn.ReLU(), nn.Dropout(cfg.dropout)
+            nn.Linear(2 * cfg.dim + track + cfg.state_dim, cfg.dim), nn.ReLU(), nn.Dropout(cfg.dropout)
         )
         self.cls = nn.Linear(cfg.dim, 3)
         self.ttlc = nn.Linear(cfg.dim, 1)
@@ -146,7 +165,14 @@ class AttentionCNN(nn.Module):
         att = torch.softmax(score, dim=1)
         ctx = (att[:, :, None] * q).sum(dim=1)
         t, ctx = self.drop(t), self.drop(ctx)
-        h = self.hidden(torch.cat([t, ctx] if state is None else [t, ctx, state], dim=1))
+        parts = [t, ctx]
+        if self.cfg.track_cols:
+            a, b = self.cfg.track_span
+            strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # (B, frames * rows)
+            parts.append(self.drop(torch.relu(self.track(strip))))
+        if state is not None:
+            parts.append(state)
+        h = self.hidden(torch.cat(parts, dim=1))
         ttlc = 0.5 * HORIZON + self.ttlc(h).squeeze(-1)  # linear while training: no saturated gradient
         if not self.training:
             ttlc = ttlc.clamp(0.0, HORIZON)
@@ -209,6 +235,9 @@ class InferenceCNN(nn.Module):
             self.register_buffer("b_k", model.att_k.bias.detach().clone())
             self.register_buffer("w_q", model.att_q.weight.detach().T.contiguous())
             self.register_buffer("w_v", model.att_v.weight.detach().reshape(-1, 1).clone())
+            if cfg.track_cols:
+                self.register_buffer("w_tr", model.track.weight.detach().T.contiguous())
+                self.register_buffer("b_tr", model.track.bias.detach().clone())
             hidden = model.hidden[0]
             self.register_buffer("w_h", hidden.weight.detach().T.contiguous())
             self.register_buffer("b_h", hidden.bias.detach().clone())
@@ -240,6 +269,13 @@ class InferenceCNN(nn.Module):
         a = torch.addmm(self.b_k, q.reshape(B * 4, d), self.w_k).reshape(B, 4, d) + (t @ self.w_q)[:, None, :]
         att = torch.softmax(torch.tanh_(a).reshape(B * 4, d).mm(self.w_v).reshape(B, 4), dim=1)
         ctx = torch.bmm(att[:, None, :], q).reshape(B, d)
-        hin = torch.cat([t, ctx] if state is None else [t, ctx, state], dim=1)
+        parts = [t, ctx]
+        if self.cfg.track_cols:
+            a, b = self.cfg.track_span
+            strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # the target's lateral profiles
+            parts.append(torch.relu_(torch.addmm(self.b_tr, strip, self.w_tr)))
+        if state is not None:
+            parts.append(state)
+        hin = torch.cat(parts, dim=1)
         out = torch.addmm(self.b_out, torch.relu_(torch.addmm(self.b_h, hin, self.w_h)), self.w_out)
         return torch.softmax(out[:, :3], dim=1), out[:, 3].clamp(0.0, HORIZON)

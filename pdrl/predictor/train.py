@@ -8,10 +8,11 @@ batch by batch.
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from tqdm import tqdm
 
 from highd2sumo.atomic import atomic_file, atomic_path
 from pdrl.predictor.bev import BevConfig
-from pdrl.predictor.dataset import STATE_DIM, DatasetConfig, SampleSet, load_split
+from pdrl.predictor.dataset import STATE_DIM, DatasetConfig, SampleSet, balance, load_split
 from pdrl.predictor.metrics import confusion, per_class
 from pdrl.predictor.model import AttentionCNN, ModelConfig, loss_fn
 
@@ -65,6 +66,15 @@ class TrainConfig:
     state_inputs: bool = True
     """Join the state vector (dataset.state_vector) to the heads' input (False: the raster only, as in
     the paper)."""
+    track_cols: int = 0
+    """Track branch (ModelConfig.track_cols): the target's lateral profile per history frame from the
+    raster's middle columns (pixels); 0: off."""
+    ema_decay: float = 0.0
+    """Keep an exponential moving average of the weights (per optimiser step, this decay); it is what
+    is validated, early-stopped on and saved. 0: the raw weights."""
+    redraw_lk: bool = False
+    """Draw a fresh lane-keep undersample every epoch from all the training split's lane keeping (the
+    lane-change samples every epoch, the class balance as before); False: one fixed undersample."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "patience", "threads"):
@@ -72,6 +82,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0 or self.max_minutes <= 0 or self.ttlc_weight < 0:
             raise ValueError("TrainConfig: lr and max_minutes must be > 0 and ttlc_weight >= 0")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
 
     def model_config(self) -> ModelConfig:
         b = self.bev
@@ -79,7 +91,7 @@ class TrainConfig:
             channels=b.channels, rows=b.rows, cols=b.cols, c1=self.c1, c2=self.c2, dim=self.dim,
             patch_rows=round(b.px_per_m_y), patch_cols=round(4 * b.px_per_m_x),
             state_dim=STATE_DIM if self.state_inputs else 0, dropout=self.dropout,
-            quadrant_pool=self.quadrant_pool,
+            quadrant_pool=self.quadrant_pool, track_cols=self.track_cols,
         )  # fmt: skip
 
 
@@ -87,6 +99,23 @@ def batches(n: int, size: int, rng: np.random.Generator | None):
     order = rng.permutation(n) if rng is not None else np.arange(n)
     for i in range(0, n, size):
         yield order[i : i + size]
+
+
+def epoch_samples(label: np.ndarray, redraw_lk: bool, rng: np.random.Generator) -> np.ndarray:
+    """The training samples of one epoch (sorted indices): all of them, or with ``redraw_lk`` every
+    lane-change sample and a fresh lane-keep draw of the balanced size (``dataset.balance``)."""
+    if not redraw_lk:
+        return np.arange(len(label))
+    return balance(label, seed=int(rng.integers(2**31)))
+
+
+def ema_update(ema: torch.nn.Module, model: torch.nn.Module, decay: float, step: int) -> None:
+    """``ema <- d ema + (1 - d) model`` for every parameter, ``d = min(decay, (1 + step) / (10 +
+    step))`` so the first steps' weights do not dominate the average."""
+    d = min(decay, (1.0 + step) / (10.0 + step))
+    with torch.no_grad():
+        for pe, p in zip(ema.parameters(), model.parameters(), strict=True):
+            pe.lerp_(p, 1.0 - d)
 
 
 def predict(
@@ -191,10 +220,12 @@ def train(
     torch.manual_seed(cfg.seed)
     torch.use_deterministic_algorithms(True)
     dcfg = DatasetConfig(frames=cfg.bev.frames, seed=cfg.seed)
+    # with redraw_lk the whole training split (every lane-keep sample); each epoch balances a draw
+    tdcfg = replace(dcfg, balance=False) if cfg.redraw_lk else dcfg
     tr = (
         train_set
         if train_set is not None
-        else load_split(config, "train", root=root, dcfg=dcfg, verbose=progress)
+        else load_split(config, "train", root=root, dcfg=tdcfg, verbose=progress)
     )
     va = (
         val_set
@@ -210,19 +241,22 @@ def train(
         json.dump({"config": str(config), "train": {**asdict(cfg)}, "train_counts": tr.class_counts().tolist(),
                    "validation_counts": va.class_counts().tolist()}, fh, indent=1)  # fmt: skip
     model = AttentionCNN(cfg.model_config())
+    # the weights validated and saved: an EMA copy (ema_decay > 0) or the trained model itself
+    ema = copy.deepcopy(model) if cfg.ema_decay > 0 else model
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
     rng = np.random.default_rng(cfg.seed)
     label = torch.from_numpy(tr.label)
     ttlc = torch.from_numpy(np.nan_to_num(tr.ttlc))
     buf = np.zeros((cfg.batch_size, *cfg.bev.shape), dtype=np.float32)
-    best, since_best, rows = np.inf, 0, []
+    best, since_best, rows, steps = np.inf, 0, [], 0
     t0 = time.monotonic()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
         tot, nb = 0.0, 0
+        pool = epoch_samples(tr.label, cfg.redraw_lk, rng)
         bar = tqdm(
-            list(batches(len(tr), cfg.batch_size, rng)),
+            [pool[b] for b in batches(pool.size, cfg.batch_size, rng)],
             disable=not progress,
             desc=f"epoch {epoch}",
             leave=False,
@@ -238,10 +272,13 @@ def train(
             opt.zero_grad()
             loss.backward()
             opt.step()
+            if ema is not model:
+                steps += 1
+                ema_update(ema, model, cfg.ema_decay, steps)
             tot, nb = tot + loss.detach().item(), nb + 1
             bar.set_postfix(loss=f"{tot / nb:.3f}")
         sched.step()
-        val = _evaluate_loss(model, va, cfg)
+        val = _evaluate_loss(ema, va, cfg)
         elapsed = time.monotonic() - t0
         row = {"epoch": epoch, "train_loss": tot / max(nb, 1), **{f"val_{k}": v for k, v in val.items()},
                "minutes": elapsed / 60}  # fmt: skip
@@ -250,12 +287,12 @@ def train(
         if improved:
             best, since_best = val["loss"], 0
             save_checkpoint(
-                run_dir / "best.pt", model, cfg, {"epoch": epoch, "validation": val, "config": str(config)}
+                run_dir / "best.pt", ema, cfg, {"epoch": epoch, "validation": val, "config": str(config)}
             )
         else:
             since_best += 1
         save_checkpoint(
-            run_dir / "last.pt", model, cfg, {"epoch": epoch, "validation": val, "config": str(config)}
+            run_dir / "last.pt", ema, cfg, {"epoch": epoch, "validation": val, "config": str(config)}
         )
         with atomic_file(run_dir / "metrics.csv") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))

@@ -88,11 +88,13 @@ def test_checkpoint_errors(tmp_path):
 
 @pytest.mark.parametrize("pool", [(2, 3), (2, 2), (1, 1), None])
 @pytest.mark.parametrize("state_dim", [0, 5])
-def test_inference_cnn_is_the_same_function(pool, state_dim):
+@pytest.mark.parametrize("track_cols", [0, 8])
+def test_inference_cnn_is_the_same_function(pool, state_dim, track_cols):
     from pdrl.predictor.model import InferenceCNN
 
     torch.manual_seed(3)
-    m = AttentionCNN(ModelConfig(c1=8, c2=16, quadrant_pool=pool, state_dim=state_dim)).eval()
+    cfg = ModelConfig(c1=8, c2=16, quadrant_pool=pool, state_dim=state_dim, track_cols=track_cols)
+    m = AttentionCNN(cfg).eval()
     with torch.no_grad():
         for prm in m.parameters():
             prm.add_(torch.randn_like(prm) * 0.1)  # non-zero biases

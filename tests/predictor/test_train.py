@@ -1,6 +1,7 @@
 """Training is seeded and deterministic, writes its run directory; evaluation writes the report."""
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -63,3 +64,53 @@ def test_cli_train_and_evaluate(toy, tmp_path, monkeypatch, capsys):
         assert 0.0 <= float(r["accuracy"]) <= 1.0 and float(r["ttlc_rmse"]) >= 0.0
     assert "attention-cnn" in (out / "report.md").read_text()
     assert "report:" in capsys.readouterr().out
+
+
+def test_epoch_samples_redraw_lane_keeping():
+    from pdrl.predictor.train import epoch_samples
+
+    label = np.array([0] * 300 + [1] * 40 + [2] * 20)
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(epoch_samples(label, False, rng), np.arange(label.size))
+    draws = [epoch_samples(label, True, rng) for _ in range(3)]
+    lk = [set(d[label[d] == 0]) for d in draws]
+    for d in draws:
+        assert np.all(np.diff(d) > 0)  # sorted, no repeats
+        np.testing.assert_array_equal(np.bincount(label[d]), [30, 40, 20])  # every lane change, LK balanced
+    assert lk[0] != lk[1] and len(lk[0] | lk[1] | lk[2]) > 60  # fresh lane keeping each epoch
+    again = np.random.default_rng(0)
+    epoch_samples(label, False, again)
+    np.testing.assert_array_equal(epoch_samples(label, True, again), draws[0])  # seeded
+
+
+def test_ema_update():
+    from pdrl.predictor.train import ema_update
+
+    model, ema = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in ema.parameters()]
+    ema_update(ema, model, 0.99, step=1)  # warm-up: d = 2 / 11
+    for e, b, m in zip(ema.parameters(), before, model.parameters(), strict=True):
+        torch.testing.assert_close(e, 2 / 11 * b + 9 / 11 * m)
+    before = [p.detach().clone() for p in ema.parameters()]
+    ema_update(ema, model, 0.99, step=10_000)  # d = decay
+    for e, b, m in zip(ema.parameters(), before, model.parameters(), strict=True):
+        torch.testing.assert_close(e, 0.99 * b + 0.01 * m)
+
+
+def test_training_with_every_option_is_deterministic(toy, tmp_path):
+    """EMA weights, a fresh lane-keep draw per epoch and the track branch: same seed, same weights;
+    the checkpoint holds the EMA weights (they differ from the raw ones after training)."""
+    base, cfg = toy
+    tr, va = _small_sets(toy)
+    tc = TrainConfig(epochs=2, batch_size=64, bev=SMALL, threads=1, seed=3, ema_decay=0.9, redraw_lk=True,
+                     track_cols=8)  # fmt: skip
+    sd = [
+        torch.load(train(tc, config=cfg, root=base, run_dir=tmp_path / f"r{k}", progress=False, train_set=tr,
+                         val_set=va) / "last.pt", weights_only=True)["state_dict"]  # fmt: skip
+        for k in range(2)
+    ]
+    assert all(torch.equal(sd[0][k], sd[1][k]) for k in sd[0])
+    assert "track.weight" in sd[0]
+    plain = torch.load(train(replace(tc, ema_decay=0.0), config=cfg, root=base, run_dir=tmp_path / "raw",
+                             progress=False, train_set=tr, val_set=va) / "last.pt", weights_only=True)  # fmt: skip
+    assert not all(torch.equal(sd[0][k], plain["state_dict"][k]) for k in sd[0])
