@@ -90,7 +90,7 @@ class _MLP(nn.Module):
 class StateMLP:
     name = "state-mlp"
 
-    def __init__(self, *, seed: int = 0, epochs: int = 30, batch_size: int = 256, lr: float = 2e-3,
+    def __init__(self, *, seed: int = 0, epochs: int = 60, batch_size: int = 256, lr: float = 2e-3,
                  ttlc_weight: float = 0.5) -> None:  # fmt: skip
         self.seed, self.epochs, self.batch_size, self.lr, self.ttlc_weight = (
             seed,
