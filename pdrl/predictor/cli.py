@@ -43,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--track-cols", type=int, default=d.track_cols,
                    help="track branch: the target's lateral profile per frame from this many middle "
                         "raster columns (0: off)")  # fmt: skip
+    t.add_argument("--state-hidden", type=int, default=d.state_hidden,
+                   help="encode the state vector with a ReLU layer this wide before joining it (0: raw)")
     t.add_argument("--ema-decay", type=float, default=d.ema_decay,
                    help="validate and save an exponential moving average of the weights (decay per step; "
                         "0: the raw weights)")  # fmt: skip
@@ -84,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             c1=args.c1, c2=args.c2, state_inputs=args.state_inputs, dropout=args.dropout,
             weight_decay=args.weight_decay, jitter_x=args.jitter_x, jitter_y=args.jitter_y,
             ema_decay=args.ema_decay, redraw_lk=args.redraw_lk, track_cols=args.track_cols,
+            state_hidden=args.state_hidden,
         )  # fmt: skip
         runs = args.runs if args.runs.is_absolute() else root / args.runs
         run_dir = train(

@@ -62,6 +62,9 @@ class ModelConfig:
     ``track_dim`` and joined to the heads' input; 0: no track branch."""
     track_dim: int = 32
     """Width of the track branch's features."""
+    state_hidden: int = 0
+    """Encode the state vector with a ``state_hidden``-wide ReLU layer (the state MLP's first layer)
+    before joining it; 0: join the raw state vector."""
 
     def __post_init__(self) -> None:
         # patch, then stride 2, then two halves per axis, and 2 x 2 target cells in the middle
@@ -126,8 +129,11 @@ class AttentionCNN(nn.Module):
         track = cfg.track_dim if cfg.track_cols else 0
         if cfg.track_cols:
             self.track = nn.Linear((cfg.channels - 1) * cfg.rows, cfg.track_dim)
+        state = cfg.state_hidden if cfg.state_dim and cfg.state_hidden else cfg.state_dim
+        if cfg.state_dim and cfg.state_hidden:
+            self.state_enc = nn.Linear(cfg.state_dim, cfg.state_hidden)
         self.hidden = nn.Sequential(
-            nn.Linear(2 * cfg.dim + track + cfg.state_dim, cfg.dim), nn.ReLU(), nn.Dropout(cfg.dropout)
+            nn.Linear(2 * cfg.dim + track + state, cfg.dim), nn.ReLU(), nn.Dropout(cfg.dropout)
         )
         self.cls = nn.Linear(cfg.dim, 3)
         self.ttlc = nn.Linear(cfg.dim, 1)
@@ -171,7 +177,7 @@ class AttentionCNN(nn.Module):
             strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # (B, frames * rows)
             parts.append(self.drop(torch.relu(self.track(strip))))
         if state is not None:
-            parts.append(state)
+            parts.append(torch.relu(self.state_enc(state)) if self.cfg.state_hidden else state)
         h = self.hidden(torch.cat(parts, dim=1))
         ttlc = 0.5 * HORIZON + self.ttlc(h).squeeze(-1)  # linear while training: no saturated gradient
         if not self.training:
@@ -238,6 +244,10 @@ class InferenceCNN(nn.Module):
             if cfg.track_cols:
                 self.register_buffer("w_tr", model.track.weight.detach().T.contiguous())
                 self.register_buffer("b_tr", model.track.bias.detach().clone())
+            self.state_enc = bool(cfg.state_dim and cfg.state_hidden)
+            if self.state_enc:
+                self.register_buffer("w_se", model.state_enc.weight.detach().T.contiguous())
+                self.register_buffer("b_se", model.state_enc.bias.detach().clone())
             hidden = model.hidden[0]
             self.register_buffer("w_h", hidden.weight.detach().T.contiguous())
             self.register_buffer("b_h", hidden.bias.detach().clone())
@@ -275,7 +285,7 @@ class InferenceCNN(nn.Module):
             strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # the target's lateral profiles
             parts.append(torch.relu_(torch.addmm(self.b_tr, strip, self.w_tr)))
         if state is not None:
-            parts.append(state)
+            parts.append(torch.relu_(torch.addmm(self.b_se, state, self.w_se)) if self.state_enc else state)
         hin = torch.cat(parts, dim=1)
         out = torch.addmm(self.b_out, torch.relu_(torch.addmm(self.b_h, hin, self.w_h)), self.w_out)
         return torch.softmax(out[:, :3], dim=1), out[:, 3].clamp(0.0, HORIZON)

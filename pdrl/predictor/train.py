@@ -69,6 +69,9 @@ class TrainConfig:
     track_cols: int = 0
     """Track branch (ModelConfig.track_cols): the target's lateral profile per history frame from the
     raster's middle columns (pixels); 0: off."""
+    state_hidden: int = 0
+    """Encode the state vector with a ReLU layer this wide before joining it (ModelConfig.state_hidden);
+    0: join it raw."""
     ema_decay: float = 0.0
     """Keep an exponential moving average of the weights (per optimiser step, this decay); it is what
     is validated, early-stopped on and saved. 0: the raw weights."""
@@ -92,6 +95,7 @@ class TrainConfig:
             patch_rows=round(b.px_per_m_y), patch_cols=round(4 * b.px_per_m_x),
             state_dim=STATE_DIM if self.state_inputs else 0, dropout=self.dropout,
             quadrant_pool=self.quadrant_pool, track_cols=self.track_cols,
+            state_hidden=self.state_hidden,
         )  # fmt: skip
 
 

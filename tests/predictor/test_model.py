@@ -89,11 +89,13 @@ def test_checkpoint_errors(tmp_path):
 @pytest.mark.parametrize("pool", [(2, 3), (2, 2), (1, 1), None])
 @pytest.mark.parametrize("state_dim", [0, 5])
 @pytest.mark.parametrize("track_cols", [0, 8])
-def test_inference_cnn_is_the_same_function(pool, state_dim, track_cols):
+@pytest.mark.parametrize("state_hidden", [0, 16])
+def test_inference_cnn_is_the_same_function(pool, state_dim, track_cols, state_hidden):
     from pdrl.predictor.model import InferenceCNN
 
     torch.manual_seed(3)
-    cfg = ModelConfig(c1=8, c2=16, quadrant_pool=pool, state_dim=state_dim, track_cols=track_cols)
+    cfg = ModelConfig(c1=8, c2=16, quadrant_pool=pool, state_dim=state_dim, track_cols=track_cols,
+                      state_hidden=state_hidden)
     m = AttentionCNN(cfg).eval()
     with torch.no_grad():
         for prm in m.parameters():
