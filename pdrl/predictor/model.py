@@ -57,9 +57,10 @@ class ModelConfig:
     """Length of an optional state vector (``dataset.state_vector``) joined to the heads' input;
     0: the raster only."""
     track_cols: int = 0
-    """Track branch: the mean of the raster's middle ``track_cols`` columns (the target's own box) of
-    every occupancy channel, i.e. the target's lateral profile at each history frame, projected to
-    ``track_dim`` and joined to the heads' input; 0: no track branch."""
+    """Track branch: the raster's middle ``track_cols`` columns (the target's own box) of every
+    occupancy channel summed along the road and normalised over the rows, i.e. the target's lateral
+    profile at each history frame, projected to ``track_dim`` (ReLU) and joined to the heads'
+    input; 0: no track branch."""
     track_dim: int = 32
     """Width of the track branch's features."""
     state_hidden: int = 0
@@ -174,8 +175,7 @@ class AttentionCNN(nn.Module):
         parts = [t, ctx]
         if self.cfg.track_cols:
             a, b = self.cfg.track_span
-            strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # (B, frames * rows)
-            parts.append(self.drop(torch.relu(self.track(strip))))
+            parts.append(self.drop(torch.relu(self.track(track_profiles(x, a, b)))))
         if state is not None:
             parts.append(torch.relu(self.state_enc(state)) if self.cfg.state_hidden else state)
         h = self.hidden(torch.cat(parts, dim=1))
@@ -183,6 +183,15 @@ class AttentionCNN(nn.Module):
         if not self.training:
             ttlc = ttlc.clamp(0.0, HORIZON)
         return self.cls(h), ttlc, att
+
+
+def track_profiles(x: torch.Tensor, a: int, b: int) -> torch.Tensor:
+    """(B, frames * rows): per occupancy channel, the occupancy of columns ``a:b`` summed along the
+    road and normalised over the rows, i.e. the lateral distribution of the target's box at every
+    history frame (a linear layer reads its centre exactly, however much of the box the columns
+    hold)."""
+    m = x[:, :-1, :, a:b].sum(dim=3)
+    return (m / (m.sum(dim=2, keepdim=True) + 1e-3)).flatten(1)
 
 
 def loss_fn(
@@ -241,14 +250,14 @@ class InferenceCNN(nn.Module):
             self.register_buffer("b_k", model.att_k.bias.detach().clone())
             self.register_buffer("w_q", model.att_q.weight.detach().T.contiguous())
             self.register_buffer("w_v", model.att_v.weight.detach().reshape(-1, 1).clone())
-            if cfg.track_cols:
-                self.register_buffer("w_tr", model.track.weight.detach().T.contiguous())
-                self.register_buffer("b_tr", model.track.bias.detach().clone())
             self.state_enc = bool(cfg.state_dim and cfg.state_hidden)
             if self.state_enc:
                 self.register_buffer("w_se", model.state_enc.weight.detach().T.contiguous())
                 self.register_buffer("b_se", model.state_enc.bias.detach().clone())
             hidden = model.hidden[0]
+            if cfg.track_cols:
+                self.register_buffer("w_tr", model.track.weight.detach().T.contiguous())
+                self.register_buffer("b_tr", model.track.bias.detach().clone())
             self.register_buffer("w_h", hidden.weight.detach().T.contiguous())
             self.register_buffer("b_h", hidden.bias.detach().clone())
             self.register_buffer(
@@ -282,8 +291,9 @@ class InferenceCNN(nn.Module):
         parts = [t, ctx]
         if self.cfg.track_cols:
             a, b = self.cfg.track_span
-            strip = x[:, :-1, :, a:b].mean(dim=3).reshape(B, -1)  # the target's lateral profiles
-            parts.append(torch.relu_(torch.addmm(self.b_tr, strip, self.w_tr)))
+            m = x[:, :-1, :, a:b].sum(dim=3)  # track_profiles, in place
+            m = m.div_(m.sum(dim=2, keepdim=True).add_(1e-3)).reshape(B, -1)
+            parts.append(torch.relu_(torch.addmm(self.b_tr, m, self.w_tr)))
         if state is not None:
             parts.append(torch.relu_(torch.addmm(self.b_se, state, self.w_se)) if self.state_enc else state)
         hin = torch.cat(parts, dim=1)
