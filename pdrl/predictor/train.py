@@ -34,8 +34,8 @@ class TrainConfig:
     """Training settings."""
 
     seed: int = 0
-    epochs: int = 40
-    """Most epochs."""
+    epochs: int = 20
+    """Most epochs (also the cosine schedule's length)."""
     batch_size: int = 128
     lr: float = 2e-3
     """Adam learning rate."""
@@ -69,13 +69,13 @@ class TrainConfig:
     track_cols: int = 0
     """Track branch (ModelConfig.track_cols): the target's lateral profile per history frame from the
     raster's middle columns (pixels); 0: off."""
-    state_hidden: int = 0
+    state_hidden: int = 64
     """Encode the state vector with a ReLU layer this wide before joining it (ModelConfig.state_hidden);
     0: join it raw."""
-    ema_decay: float = 0.0
+    ema_decay: float = 0.998
     """Keep an exponential moving average of the weights (per optimiser step, this decay); it is what
     is validated, early-stopped on and saved. 0: the raw weights."""
-    redraw_lk: bool = False
+    redraw_lk: bool = True
     """Draw a fresh lane-keep undersample every epoch from all the training split's lane keeping (the
     lane-change samples every epoch, the class balance as before); False: one fixed undersample."""
 

@@ -13,7 +13,8 @@ from pdrl.predictor.train import TrainConfig, save_checkpoint
 
 
 def reference_forward(m: AttentionCNN, x: torch.Tensor, state: torch.Tensor | None):
-    """The eval-mode forward pass op by op, as in the first version of model.py."""
+    """The eval-mode forward pass op by op, as in the first version of model.py (plus the state
+    encoder and the track branch)."""
     f = m.features(x)
     B = f.shape[0]
     hr, hc = m.fr // 2, m.fc // 2
@@ -26,15 +27,23 @@ def reference_forward(m: AttentionCNN, x: torch.Tensor, state: torch.Tensor | No
     score = m.att_v(torch.tanh(m.att_k(q) + m.att_q(t)[:, None, :])).squeeze(-1)
     att = torch.softmax(score, dim=1)
     ctx = (att[:, :, None] * q).sum(dim=1)
-    h = m.hidden(torch.cat([t, ctx] if state is None else [t, ctx, state], dim=1))
+    parts = [t, ctx]
+    if m.cfg.track_cols:  # the target's lateral profile per history frame, plain ops
+        a, b = m.cfg.track_span
+        strip = x[:, :-1, :, a:b].sum(dim=3)
+        parts.append(torch.relu(m.track((strip / (strip.sum(dim=2, keepdim=True) + 1e-3)).reshape(B, -1))))
+    if state is not None:
+        parts.append(torch.relu(m.state_enc(state)) if m.cfg.state_hidden else state)
+    h = m.hidden(torch.cat(parts, dim=1))
     ttlc = (0.5 * HORIZON + m.ttlc(h).squeeze(-1)).clamp(0.0, HORIZON)
     return m.cls(h), ttlc
 
 
 @pytest.mark.parametrize("state_inputs", [True, False])
 @pytest.mark.parametrize("n_snaps", [10, 4])
-def test_features_equal_the_reference(tmp_path, samples, state_inputs, n_snaps):  # noqa: F811
-    tc = TrainConfig(state_inputs=state_inputs)
+@pytest.mark.parametrize("track_cols", [0, 8])
+def test_features_equal_the_reference(tmp_path, samples, state_inputs, n_snaps, track_cols):  # noqa: F811
+    tc = TrainConfig(state_inputs=state_inputs, track_cols=track_cols)
     torch.manual_seed(1)
     model = AttentionCNN(tc.model_config())
     with torch.no_grad():  # every weight and bias non-trivial, so every path shows in the output
