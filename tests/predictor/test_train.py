@@ -114,3 +114,14 @@ def test_training_with_every_option_is_deterministic(toy, tmp_path):
     plain = torch.load(train(replace(tc, ema_decay=0.0), config=cfg, root=base, run_dir=tmp_path / "raw",
                              progress=False, train_set=tr, val_set=va) / "last.pt", weights_only=True)  # fmt: skip
     assert not all(torch.equal(sd[0][k], plain["state_dict"][k]) for k in sd[0])
+
+
+def test_bad_option_values_are_refused():
+    import pytest
+
+    from pdrl.predictor.model import ModelConfig
+
+    with pytest.raises(ValueError, match="ema_decay"):
+        TrainConfig(ema_decay=1.0)
+    with pytest.raises(ValueError, match="track_cols"):
+        ModelConfig(track_cols=7)
