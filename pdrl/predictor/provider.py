@@ -52,8 +52,13 @@ class _Head:
         else:
             self.gather = None
         self.c2 = c2
+        self.track = net.cfg.track_span if net.cfg.track_cols else None
+        self.state_enc = net.state_enc
 
-    def __call__(self, f: np.ndarray, state: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, f: np.ndarray, state: np.ndarray | None, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Feature map ``f``, state vector, and the raster ``x`` (read by the track branch only)."""
         w, d, B = self.w, self.d, f.shape[0]
         hr, hc = self.hr, self.hc
         if self.gather is not None:
@@ -72,7 +77,21 @@ class _Head:
         score = np.exp(score - score.max(axis=1, keepdims=True))
         att = score / score.sum(axis=1, keepdims=True)
         ctx = np.matmul(att[:, None, :], q).reshape(B, d)
-        h = np.concatenate([t, ctx] if state is None else [t, ctx, state], axis=1) @ w["w_h"]
+        parts = [t, ctx]
+        if self.track is not None:  # model.track_profiles
+            a0, a1 = self.track
+            m = x[:, :-1, :, a0:a1].sum(axis=3)
+            m /= m.sum(axis=2, keepdims=True) + np.float32(1e-3)
+            tr = m.reshape(B, -1) @ w["w_tr"]
+            tr += w["b_tr"]
+            parts.append(np.maximum(tr, 0.0, out=tr))
+        if state is not None:
+            if self.state_enc:
+                se = state @ w["w_se"]
+                se += w["b_se"]
+                state = np.maximum(se, 0.0, out=se)
+            parts.append(state)
+        h = np.concatenate(parts, axis=1) @ w["w_h"]
         h += w["b_h"]
         np.maximum(h, 0.0, out=h)
         out = h @ w["w_out"]
@@ -202,7 +221,7 @@ class PredictedProvider:
             return feats
         with torch.inference_mode():
             f = self.convs(torch.from_numpy(x)).numpy()
-        prob, ttlc = self.head(f, state)
+        prob, ttlc = self.head(f, state, x)
         feats[slots, :3] = prob
         feats[slots, 3] = np.minimum(
             np.maximum(prob[:, 0] * HORIZON + (1.0 - prob[:, 0]) * ttlc, 0.0), HORIZON
