@@ -167,34 +167,42 @@ def _span(lo, hi, size, antialias):  # noqa: ANN001 - numba
 
 
 @numba.njit(cache=True, nogil=True)
+def draw_box(flat, base, rows, cols, c_lo, c_hi, r_lo, r_hi, val, has_val, antialias):  # noqa: ANN001
+    """One box (edges in pixel units) into the image at ``flat[base:]`` (compiled; max with what is
+    there). The pixel rules of the module docstring, computed as :func:`draw_boxes_numpy` does."""
+    c0, c1 = _span(c_lo, c_hi, cols, antialias)
+    r0, r1 = _span(r_lo, r_hi, rows, antialias)
+    if r1 <= r0 or c1 <= c0:
+        return
+    one = np.float32(1.0)
+    for r in range(r0, r1):
+        if antialias:
+            wr = np.float32(min(max(min(r_hi, r + 1.0) - max(r_lo, float(r)), 0.0), 1.0))
+        else:
+            wr = one
+        if has_val:
+            wr = wr * np.float32(val)
+        row = base + r * cols
+        for c in range(c0, c1):
+            if antialias:
+                wc = np.float32(min(max(min(c_hi, c + 1.0) - max(c_lo, float(c)), 0.0), 1.0))
+            else:
+                wc = one
+            v = wr * wc
+            if v > flat[row + c]:
+                flat[row + c] = v
+
+
+@numba.njit(cache=True, nogil=True)
 def _draw_kernel(flat, rows, cols, cx, cy, length, width, x0, y0, ppx, ppy, offset, vals, has_vals,
                  antialias):  # fmt: skip  # noqa: ANN001 - numba
-    one = np.float32(1.0)
     for i in range(cx.shape[0]):
         c_lo = (cx[i] - 0.5 * length[i] - x0[i]) * ppx
         c_hi = (cx[i] + 0.5 * length[i] - x0[i]) * ppx
         r_lo = (y0[i] - cy[i] - 0.5 * width[i]) * ppy
         r_hi = (y0[i] - cy[i] + 0.5 * width[i]) * ppy
-        c0, c1 = _span(c_lo, c_hi, cols, antialias)
-        r0, r1 = _span(r_lo, r_hi, rows, antialias)
-        if r1 <= r0 or c1 <= c0:
-            continue
-        for r in range(r0, r1):
-            if antialias:
-                wr = np.float32(min(max(min(r_hi, r + 1.0) - max(r_lo, float(r)), 0.0), 1.0))
-            else:
-                wr = one
-            if has_vals:
-                wr = wr * np.float32(vals[i])
-            base = offset[i] + r * cols
-            for c in range(c0, c1):
-                if antialias:
-                    wc = np.float32(min(max(min(c_hi, c + 1.0) - max(c_lo, float(c)), 0.0), 1.0))
-                else:
-                    wc = one
-                v = wr * wc
-                if v > flat[base + c]:
-                    flat[base + c] = v
+        draw_box(flat, offset[i], rows, cols, c_lo, c_hi, r_lo, r_hi, vals[i] if has_vals else 1.0, has_vals,
+                 antialias)  # fmt: skip
 
 
 def draw_boxes_numpy(out, cx, cy, length, width, x0, y0, px_per_m_x, px_per_m_y, plane, vals, antialias):

@@ -23,7 +23,9 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from pdrl.raster import draw_boxes, lane_profile
+import numba
+
+from pdrl.raster import draw_box, draw_boxes, lane_profile
 
 
 @dataclass(frozen=True)
@@ -152,3 +154,52 @@ def render(
         else:
             out[idx, F] = prof[:, :, None]
     return out
+
+
+def render_history(
+    cfg: BevConfig, out: np.ndarray, x, y, length, width, start, src, trow, centre_y, lanes: int
+) -> np.ndarray:
+    """:func:`render` for snapshots stacked end to end (the env's history), in one compiled pass.
+
+    ``x``/``y``/``length``/``width`` (float64): every vehicle of every snapshot, snapshot ``s`` at rows
+    ``start[s]:start[s + 1]``; ``src`` / ``trow`` (int64 (n, frames)): the snapshot each sample's
+    history frame shows and the target's row in it (its window's centre along the road);
+    ``centre_y`` (n,): the target's lateral centre. Draws into ``out`` (float32 (n, channels, rows,
+    cols), C-contiguous, overwritten) exactly what :func:`render` draws for the same boxes."""
+    n = src.shape[0]
+    out.fill(0.0)
+    if n == 0:
+        return out
+    f64 = np.float64
+    _history_kernel(
+        out.reshape(-1), cfg.channels, cfg.rows, cfg.cols, np.asarray(x, f64), np.asarray(y, f64),
+        np.asarray(length, f64), np.asarray(width, f64), np.asarray(start, np.int64), np.asarray(src, np.int64),
+        np.asarray(trow, np.int64), np.asarray(centre_y, f64), float(cfg.behind), float(cfg.half_width),
+        float(cfg.px_per_m_x), float(cfg.px_per_m_y), bool(cfg.antialias),
+    )  # fmt: skip
+    out[:, cfg.frames] = lane_rows_of(cfg, lanes, centre_y)[:, :, None]
+    return out
+
+
+def lane_rows_of(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
+    """The lane-line channel's rows, (len(centre_y), rows), for windows centred at ``centre_y``."""
+    return lane_profile(int(lanes), y0=np.asarray(centre_y, dtype=np.float64) + cfg.half_width,
+                        px_per_m_y=cfg.px_per_m_y, rows=cfg.rows, antialias=cfg.antialias)  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _history_kernel(flat, C, R, W, x, y, length, width, start, src, trow, centre_y, behind, half_width, ppx, ppy,
+                    antialias):  # fmt: skip  # noqa: ANN001 - numba
+    n, F = src.shape
+    for i in range(n):
+        y0 = centre_y[i] + half_width
+        for f in range(F):
+            t = trow[i, f]
+            x0 = (x[t] - 0.5 * length[t]) - behind
+            s = src[i, f]
+            base = (i * C + f) * R * W
+            for k in range(start[s], start[s + 1]):
+                cx = x[k] - 0.5 * length[k]
+                draw_box(flat, base, R, W, (cx - 0.5 * length[k] - x0) * ppx, (cx + 0.5 * length[k] - x0) * ppx,
+                         (y0 - y[k] - 0.5 * width[k]) * ppy, (y0 - y[k] + 0.5 * width[k]) * ppy, 1.0, False,
+                         antialias)  # fmt: skip

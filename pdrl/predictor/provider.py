@@ -187,16 +187,8 @@ class PredictedProvider:
                 gone = trow[:, f] < 0
                 trow[gone, f] = trow[gone, f - 1]
                 src[gone, f] = src[gone, f - 1]
-        cnt = counts[src.ravel()]
-        owner = np.repeat(np.arange(m * F), cnt)
-        local = np.arange(owner.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        rows = start[src.ravel()][owner] + local
-        sample, frame = np.divmod(owner, F)
-        out = bevmod.render(
-            self.bev, n=m, sample=sample, frame=frame, cx=x[rows] - 0.5 * length[rows], cy=y[rows],
-            length=length[rows], width=width[rows], centre_x=x[trow] - 0.5 * length[trow],
-            centre_y=y[trow[:, -1]], lanes=np.full(m, self.lanes), out=self._buf[:m],
-        )  # fmt: skip
+        out = bevmod.render_history(self.bev, self._buf[:m], x, y, length, width, start, src, trow,
+                                    y[trow[:, -1]], self.lanes)  # fmt: skip
         state = None
         if with_state:  # the state vector at the newest snapshot (candidates: its vehicles)
             lane = np.concatenate([s.lane for s in snaps]).astype(np.int64)
