@@ -21,9 +21,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-import numpy as np
-
 import numba
+import numpy as np
 
 from pdrl.raster import draw_box, draw_boxes, lane_profile
 
