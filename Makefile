@@ -65,7 +65,7 @@ reproduce: $(STAMP)
 	$(PY) -m pdrl.demo --preset reproduce
 
 # every benchmark at its default size (learning.py trains each variant: about 2 h; run it alone)
-BENCHES ?= convert synth env_speed env_memory train_speed predictor_speed evaluate_speed
+BENCHES ?= convert synth env_speed env_memory train_speed predictor_speed predictor_forward evaluate_speed
 bench: convert-highd
 	$(PIP) install -q -e ".[dev,bench]"
 	for b in $(BENCHES); do $(PY) benchmarks/$$b.py || exit 1; done

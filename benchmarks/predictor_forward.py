@@ -1,5 +1,6 @@
-"""Forward cost of the env's folded, frozen predictor network (``InferenceCNN`` as the provider runs
-it) for model options, against the old default measured in the same run.
+"""Forward cost of the env's predictor network as the provider runs it (``InferenceCNN``'s
+convolutions in torch, its head in numpy: ``provider._conv_stack`` / ``provider._Head``) for model
+options, against the old default measured in the same run.
 
 Random weights and inputs (the cost does not depend on their values), batches of 1-6 targets as in
 the env, one torch thread; the variants are called in turn, input by input, so a change in the
@@ -19,7 +20,7 @@ import torch
 
 from pdrl.predictor.dataset import STATE_DIM
 from pdrl.predictor.model import AttentionCNN, InferenceCNN
-from pdrl.predictor.provider import _frozen
+from pdrl.predictor.provider import _conv_stack, _Head
 from pdrl.predictor.train import TrainConfig
 
 VARIANTS = {
@@ -38,7 +39,9 @@ def main() -> None:
     nets = {}
     for name, tc in VARIANTS.items():
         torch.manual_seed(0)
-        nets[name] = _frozen(InferenceCNN(AttentionCNN(tc.model_config()).eval()), tc.bev.shape, STATE_DIM)
+        net = InferenceCNN(AttentionCNN(tc.model_config()).eval())
+        convs, head = _conv_stack(net), _Head(net)
+        nets[name] = lambda x, s, c=convs, h=head: h(c(x).numpy(), s.numpy(), x.numpy())
     rng = np.random.default_rng(0)
     shape = TrainConfig().bev.shape
     xs = [(torch.rand(int(b), *shape), torch.rand(int(b), STATE_DIM)) for b in rng.integers(1, 7, args.calls)]
