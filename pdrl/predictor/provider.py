@@ -18,14 +18,83 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
 from pdrl.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
 from pdrl.predictor import bev as bevmod
-from pdrl.predictor.dataset import state_vector
+from pdrl.predictor.dataset import RADAR_RANGE, STATE_DIM
 from pdrl.predictor.model import InferenceCNN
 from pdrl.predictor.train import load_checkpoint
+from sumo_net import LANE_WIDTH
+
+
+@numba.njit(cache=True, nogil=True)
+def _history_rows(ids, start, tid, F):  # noqa: ANN001 - numba
+    """Per target (ids ``tid``) and history frame: the snapshot it reads (``src``) and the target's
+    row there (``trow``), for snapshots stacked end to end (snapshot s at rows start[s]:start[s+1]).
+    A short history repeats its oldest snapshot, a target first seen later repeats its first
+    sighting, and one missing from a later snapshot keeps its last seen row. ``present``: seen at
+    all."""
+    n, S = tid.shape[0], start.shape[0] - 1
+    where = np.full((n, S), -1, dtype=np.int64)
+    for s in range(S):
+        for k in range(start[s], start[s + 1]):
+            for i in range(n):
+                if ids[k] == tid[i]:
+                    where[i, s] = k
+    present = np.zeros(n, dtype=np.bool_)
+    src = np.zeros((n, F), dtype=np.int64)
+    trow = np.zeros((n, F), dtype=np.int64)
+    for i in range(n):
+        first = -1
+        for s in range(S):
+            if where[i, s] >= 0:
+                first = s
+                break
+        if first < 0:
+            continue
+        present[i] = True
+        for f in range(F):
+            sf = min(max(f - (F - S), 0), S - 1)
+            sr = max(sf, first)
+            r = where[i, sr]
+            if r < 0:  # vanished: carry the previous frame forward
+                sr, r = src[i, f - 1], trow[i, f - 1]
+            src[i, f], trow[i, f] = sr, r
+    return present, src, trow
+
+
+@numba.njit(cache=True, nogil=True)
+def _state_rows(out, t, c0, c1, x, y, speed, vy, lane, lanes, lane_width, radar):  # noqa: ANN001 - numba
+    """``dataset.state_vector`` for targets at rows ``t``, the vehicles at rows ``c0:c1`` (the newest
+    snapshot) the candidate neighbours: the same values, computed in the same order."""
+    for i in range(t.shape[0]):
+        k = t[i]
+        tl = lane[k]
+        out[i, 0] = y[k] - (tl + 0.5) * lane_width
+        out[i, 1] = vy[k]
+        out[i, 2] = speed[k] / 10.0
+        out[i, 3] = 1.0 if tl == 0 else 0.0
+        out[i, 4] = 1.0 if tl == lanes - 1 else 0.0
+        dist = np.full(6, np.inf)
+        best = np.zeros(6)
+        for j in range(c0, c1):
+            rel = lane[j] - tl
+            dx = x[j] - x[k]
+            adx = abs(dx)
+            if j == k or adx > radar or abs(rel) > 1:
+                continue
+            slot = 2 * (1 - rel) + (1 if dx < 0 else 0)
+            if adx <= dist[slot]:  # the nearest; ties: the last, as state_vector
+                dist[slot] = adx
+                best[slot] = speed[j] - speed[k]
+        for slot in range(6):
+            have = np.isfinite(dist[slot])
+            out[i, 5 + 3 * slot] = (dist[slot] if have else radar) / 100.0
+            out[i, 6 + 3 * slot] = (best[slot] if have else 0.0) / 10.0
+            out[i, 7 + 3 * slot] = 1.0 if have else 0.0
 
 
 class _Head:
@@ -163,30 +232,12 @@ class PredictedProvider:
         y = np.concatenate([s.y for s in snaps])
         length = np.concatenate([s.length for s in snaps])
         width = np.concatenate([s.width for s in snaps])
-        # row of each target in each snapshot (-1: absent)
         slots = np.flatnonzero(target_ids != NO_VEHICLE)
-        tid = target_ids[slots]
-        where = np.full((tid.size, S), -1, dtype=np.int64)
-        row, t = np.nonzero(ids[:, None] == tid[None, :])  # one pass over every snapshot
-        where[t, np.searchsorted(start, row, side="right") - 1] = row
-        present = (where >= 0).any(axis=1)
-        slots, where = slots[present], where[present]
+        present, src, trow = _history_rows(ids, start, target_ids[slots], F)
+        slots, src, trow = slots[present], src[present], trow[present]
         m = slots.size
         if m == 0:
             return self._buf[:0], slots, None
-        # history frame f (0 = oldest of F) reads snapshot src: missing ones repeat the oldest seen
-        first_seen = (where >= 0).argmax(axis=1)
-        snap_of_frame = np.minimum(
-            np.maximum(np.arange(F) - (F - S), 0), S - 1
-        )  # pad a short history at its start
-        src = np.maximum(snap_of_frame[None, :], first_seen[:, None])  # (m, F)
-        # a target that vanished from a later snapshot: carry its last seen row forward
-        trow = where[np.arange(m)[:, None], src]
-        if (trow < 0).any():
-            for f in range(1, F):
-                gone = trow[:, f] < 0
-                trow[gone, f] = trow[gone, f - 1]
-                src[gone, f] = src[gone, f - 1]
         out = bevmod.render_history(self.bev, self._buf[:m], x, y, length, width, start, src, trow,
                                     y[trow[:, -1]], self.lanes)  # fmt: skip
         state = None
@@ -194,14 +245,9 @@ class PredictedProvider:
             lane = np.concatenate([s.lane for s in snaps]).astype(np.int64)
             speed = np.concatenate([s.speed for s in snaps])
             vy = np.concatenate([s.vy for s in snaps])
-            t = trow[:, -1]
-            cand = np.arange(start[S - 1], start[S])
-            own = np.repeat(np.arange(m), cand.size)
-            cr = np.tile(cand, m)
-            state = state_vector(
-                tx=x[t], ty=y[t], tspeed=speed[t], tvy=vy[t], tlane=lane[t], lanes=np.full(m, self.lanes),
-                owner=own, is_target=cr == t[own], x=x[cr], speed=speed[cr], lane=lane[cr],
-            )  # fmt: skip
+            state = np.empty((m, STATE_DIM), dtype=np.float32)
+            _state_rows(state, trow[:, -1], int(start[S - 1]), int(start[S]), x, y, speed, vy, lane, self.lanes,
+                        LANE_WIDTH, RADAR_RANGE)  # fmt: skip
         return out, slots, state
 
     def features(self, history: History, frame: int, target_ids: np.ndarray) -> np.ndarray:
