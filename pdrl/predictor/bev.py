@@ -141,13 +141,7 @@ def render(
     lanes = np.broadcast_to(np.asarray(lanes, dtype=np.int64), (n,))
     for count in np.unique(lanes):
         idx = np.flatnonzero(lanes == count)
-        prof = lane_profile(
-            int(count),
-            y0=centre_y[idx] + cfg.half_width,
-            px_per_m_y=cfg.px_per_m_y,
-            rows=R,
-            antialias=cfg.antialias,
-        )
+        prof = lane_rows_of(cfg, int(count), centre_y[idx])
         if idx.size == n:
             out[:, F] = prof[:, :, None]
         else:
