@@ -2,8 +2,9 @@
 
 Works from the env's :class:`pdrl.intention.History` alone (every vehicle, the
 ego included, every 0.2 s), so it serves replayed and reactive traffic alike.
-Per decision the targets' rasters are drawn in one vectorised call and go
-through the network in one batched forward pass.
+Per decision the targets' rows, rasters and state vectors come from compiled
+(numba) passes over the stacked history, and go through the network in one
+batched forward pass.
 
 A target seen in fewer snapshots than the model's history (a short history at
 the episode start, or a vehicle that just appeared) has its oldest available
