@@ -26,8 +26,9 @@ class DemoConfig:
 
     scenario: str = "synthetic"
     """Scenario config (name in scenarios/ or a TOML path); synthetic ones are generated if missing."""
-    predictor_minutes: float = 3.0
-    """Wall-clock budget of the predictor's training (min)."""
+    predictor_minutes: float = 20.0
+    """Wall-clock cap on the predictor's training (min), a safety net only: early stopping ends it
+    first (about 1 min on 2 idle cores), so the result does not depend on the machine's load."""
     predictor_epochs: int | None = None
     """Cap on the predictor's epochs (None: the trainer's default, early stopping decides)."""
     variants: tuple[str, ...] = ("dqn", "double", "averaged", "duelling", "noisy")
@@ -63,7 +64,6 @@ class DemoConfig:
 PRESETS: dict[str, DemoConfig] = {
     "demo": DemoConfig(),
     "reproduce": DemoConfig(
-        predictor_minutes=20.0,
         seeds=(1, 2, 3),
         episodes=7000,
         eval_episodes=200,
