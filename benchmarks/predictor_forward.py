@@ -1,11 +1,12 @@
 """Forward cost of the env's predictor network as the provider runs it (``InferenceCNN``'s
-convolutions in torch, its head in numpy: ``provider._conv_stack`` / ``provider._Head``) for model
-options, against the old default measured in the same run.
+convolutions as numpy matrix products on the tiled raster, its head in numpy: ``provider._Convs`` /
+``provider._Head``) for model options, against the default model with its convolutions in eager
+torch (the provider before the numpy convolutions) measured in the same run.
 
 Random weights and inputs (the cost does not depend on their values), batches of 1-6 targets as in
-the env, one torch thread; the variants are called in turn, input by input, so a change in the
-machine's load hits every variant alike. Prints the median time per call and its ratio to the old
-default (state vector joined raw, no track branch).
+the env, one torch and one BLAS thread; the variants are called in turn, input by input, so a
+change in the machine's load hits every variant alike. Prints the median time per call and its ratio
+to the first row.
 
     PYTHONPATH=. python benchmarks/predictor_forward.py [--calls 100] [--rounds 20]
 """
@@ -17,10 +18,11 @@ import time
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from pdrl.predictor.dataset import STATE_DIM
 from pdrl.predictor.model import AttentionCNN, InferenceCNN
-from pdrl.predictor.provider import _conv_stack, _Head
+from pdrl.predictor.provider import _Convs, _Head
 from pdrl.predictor.train import TrainConfig
 
 VARIANTS = {
@@ -28,6 +30,29 @@ VARIANTS = {
     "default (state encoder 64)": TrainConfig(),
     "default + track branch 8": TrainConfig(track_cols=8),
 }
+BEFORE = "default, torch convolutions"
+
+
+def torch_convs(net: InferenceCNN):
+    """The convolutions in eager torch with in-place ReLUs: the provider's path before ``_Convs``."""
+    F = torch.nn.functional
+    layers = [(getattr(net, f"w{i}"), getattr(net, f"b{i}"), st, pd) for i, (st, pd) in enumerate(net.conv_args)]
+
+    def features(x: np.ndarray) -> np.ndarray:
+        f = torch.from_numpy(x)
+        for w, b, st, pd in layers:
+            f = torch.relu_(F.conv2d(f, w, b, st, pd))
+        return f.numpy()
+
+    return features
+
+
+def tiled(x: np.ndarray, th: int, tw: int) -> np.ndarray:
+    """(B, C, R, W) -> the provider's tiled layout (B, R / th, W / tw, C th tw)."""
+    B, C, R, W = x.shape
+    return np.ascontiguousarray(x.reshape(B, C, R // th, th, W // tw, tw).transpose(0, 2, 4, 1, 3, 5)).reshape(
+        B, R // th, W // tw, C * th * tw
+    )
 
 
 def main() -> None:
@@ -36,27 +61,37 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=20)
     args = ap.parse_args()
     torch.set_num_threads(1)
+    threadpool_limits(1, user_api="blas")
     nets = {}
-    for name, tc in VARIANTS.items():
+    for name, tc in {BEFORE: TrainConfig(), **VARIANTS}.items():
         torch.manual_seed(0)
         net = InferenceCNN(AttentionCNN(tc.model_config()).eval())
-        convs, head = _conv_stack(net), _Head(net)
-        nets[name] = lambda x, s, c=convs, h=head: h(c(x).numpy(), s.numpy(), x.numpy())
+        head = _Head(net)
+        if name == BEFORE:
+            convs = torch_convs(net)
+            nets[name] = lambda x, t, s, c=convs, h=head: h(c(x), s, x)
+        else:
+            convs = _Convs(net)
+            nets[name] = lambda x, t, s, c=convs, h=head: h(c(t), s, x)
+    tiles = _Convs(InferenceCNN(AttentionCNN(TrainConfig().model_config()).eval())).tiles
     rng = np.random.default_rng(0)
     shape = TrainConfig().bev.shape
-    xs = [(torch.rand(int(b), *shape), torch.rand(int(b), STATE_DIM)) for b in rng.integers(1, 7, args.calls)]
+    xs = []
+    for b in rng.integers(1, 7, args.calls):
+        x = rng.random((int(b), *shape), dtype=np.float32)
+        xs.append((x, tiled(x, *tiles), rng.random((int(b), STATE_DIM), dtype=np.float32)))
     names = list(nets)
     times: dict[str, list[float]] = {k: [] for k in names}
     with torch.inference_mode():
-        for x, s in xs[:20]:  # warm-up
+        for x, t, s in xs[:20]:  # warm-up
             for k in names:
-                nets[k](x, s)
+                nets[k](x, t, s)
         for r in range(args.rounds):
-            for i, (x, s) in enumerate(xs):
+            for i, (x, t_in, s) in enumerate(xs):
                 for j in range(len(names)):
                     k = names[(i + j + r) % len(names)]
                     t = time.perf_counter()
-                    nets[k](x, s)
+                    nets[k](x, t_in, s)
                     times[k].append(time.perf_counter() - t)
     base = float(np.median(times[names[0]]))
     for k in names:

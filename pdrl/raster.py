@@ -168,8 +168,25 @@ def _span(lo, hi, size, antialias):  # noqa: ANN001 - numba
 
 @numba.njit(cache=True, nogil=True)
 def draw_box(flat, base, rows, cols, c_lo, c_hi, r_lo, r_hi, val, has_val, antialias):  # noqa: ANN001
-    """One box (edges in pixel units) into the image at ``flat[base:]`` (compiled; max with what is
-    there). The pixel rules of the module docstring, computed as :func:`draw_boxes_numpy` does."""
+    """One box (edges in pixel units) into the row-major image at ``flat[base:]`` (compiled; max with
+    what is there). The pixel rules of the module docstring, computed as :func:`draw_boxes_numpy`
+    does."""
+    draw_box_tiled(flat, base, rows, cols, rows, cols, 0, c_lo, c_hi, r_lo, r_hi, val, has_val, antialias)
+
+
+@numba.njit(cache=True, nogil=True)
+def tiled_row(base, r, th, tw, tile_stride, cols):  # noqa: ANN001
+    """Offset of pixel row ``r``'s first pixel in a tiled image (see :func:`draw_box_tiled`)."""
+    return base + (r // th) * (cols // tw) * tile_stride + (r % th) * tw
+
+
+@numba.njit(cache=True, nogil=True)
+def draw_box_tiled(flat, base, rows, cols, th, tw, tile_stride, c_lo, c_hi, r_lo, r_hi, val, has_val,
+                   antialias):  # fmt: skip  # noqa: ANN001
+    """:func:`draw_box` into an image stored as ``th`` x ``tw`` tiles: pixel (r, c) at ``base +
+    tiled_row(r) + (c // tw) * tile_stride + c % tw`` (``th, tw = rows, cols``: row-major). With
+    tiles interleaved over channels (``tile_stride = channels * th * tw``) a patchifying convolution
+    of kernel and stride (th, tw) reads each patch as one contiguous row."""
     c0, c1 = _span(c_lo, c_hi, cols, antialias)
     r0, r1 = _span(r_lo, r_hi, rows, antialias)
     if r1 <= r0 or c1 <= c0:
@@ -182,15 +199,20 @@ def draw_box(flat, base, rows, cols, c_lo, c_hi, r_lo, r_hi, val, has_val, antia
             wr = one
         if has_val:
             wr = wr * np.float32(val)
-        row = base + r * cols
+        row = tiled_row(base, r, th, tw, tile_stride, cols)
+        tile, within = c0 // tw, c0 % tw
         for c in range(c0, c1):
             if antialias:
                 wc = np.float32(min(max(min(c_hi, c + 1.0) - max(c_lo, float(c)), 0.0), 1.0))
             else:
                 wc = one
             v = wr * wc
-            if v > flat[row + c]:
-                flat[row + c] = v
+            k = row + tile * tile_stride + within
+            if v > flat[k]:
+                flat[k] = v
+            within += 1
+            if within == tw:
+                tile, within = tile + 1, 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -299,6 +321,34 @@ def lane_profile(
         ok = (r >= 0) & (r < rows) & (w > 0)
         np.maximum.at(prof, (p_idx[ok], r[ok]), w[ok].astype(dtype))
     return prof
+
+
+@numba.njit(cache=True, nogil=True)
+def draw_lane_rows(flat, base, rows, cols, y0, lanes, lane_width, px_per_m_y, antialias, th=0, tw=0,
+                   tile_stride=0):  # fmt: skip  # noqa: ANN001
+    """:func:`lane_profile`'s rows for one window (top ``y0``), each spread over all ``cols`` of the
+    image at ``flat[base:]`` (compiled; max with what is there; row-major, or tiled as in
+    :func:`draw_box_tiled` when ``th`` > 0): the same values, computed in the same order, for the
+    default line width."""
+    if th == 0:
+        th, tw = rows, cols
+    for k in range(lanes + 1):
+        u = (y0 - k * lane_width) * px_per_m_y
+        if antialias:
+            lo, hi = u - 0.5, u + 0.5
+            first = np.floor(lo)
+            n_rows, w0, w1 = 2, (first + 1.0) - lo, hi - (first + 1.0)
+        else:
+            first, n_rows, w0, w1 = np.floor(u), 1, 1.0, 0.0
+        for j in range(n_rows):
+            r, w = first + j, min(max(w0 if j == 0 else w1, 0.0), 1.0)
+            if not (0.0 <= r < rows and w > 0.0):
+                continue
+            row = tiled_row(base, int(r), th, tw, tile_stride, cols)
+            v = np.float32(w)
+            for c in range(cols):
+                q = row + (c // tw) * tile_stride + c % tw
+                flat[q] = max(flat[q], v)
 
 
 def lane_markings(

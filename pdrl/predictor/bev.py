@@ -24,7 +24,8 @@ from dataclasses import asdict, dataclass, fields
 import numba
 import numpy as np
 
-from pdrl.raster import draw_box, draw_boxes, lane_profile
+from pdrl.raster import draw_box_tiled, draw_boxes, draw_lane_rows, lane_profile
+from sumo_net import LANE_WIDTH
 
 
 @dataclass(frozen=True)
@@ -150,28 +151,44 @@ def render(
 
 
 def render_history(
-    cfg: BevConfig, out: np.ndarray, x, y, length, width, start, src, trow, centre_y, lanes: int
+    cfg: BevConfig, out: np.ndarray, x, y, length, width, start, src, trow, centre_y, lanes: int,
+    tiles: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """:func:`render` for snapshots stacked end to end (the env's history), in one compiled pass.
 
     ``x``/``y``/``length``/``width`` (float64): every vehicle of every snapshot, snapshot ``s`` at rows
     ``start[s]:start[s + 1]``; ``src`` / ``trow`` (int64 (n, frames)): the snapshot each sample's
     history frame shows and the target's row in it (its window's centre along the road);
-    ``centre_y`` (n,): the target's lateral centre. Draws into ``out`` (float32 (n, channels, rows,
-    cols), C-contiguous, overwritten) exactly what :func:`render` draws for the same boxes."""
+    ``centre_y`` (n,): the target's lateral centre. Draws into ``out`` (float32, C-contiguous,
+    overwritten) exactly what :func:`render` draws for the same boxes: laid out (n, channels, rows,
+    cols), or with ``tiles = (th, tw)`` as (n, rows / th, cols / tw, channels * th * tw), every
+    th x tw patch of every channel in one row (:func:`tiled_to_planes` turns it back)."""
     n = src.shape[0]
     out.fill(0.0)
     if n == 0:
         return out
+    C, R, W = cfg.channels, cfg.rows, cfg.cols
+    if out.size != n * C * R * W or not out.flags.c_contiguous:
+        raise ValueError(f"render_history: out must be C-contiguous with {n} x {C * R * W} values")
+    th, tw = (R, W) if tiles is None else (int(tiles[0]), int(tiles[1]))
+    if R % th or W % tw:
+        raise ValueError(f"render_history: tiles {th} x {tw} must divide the raster {R} x {W}")
     f64 = np.float64
     _history_kernel(
-        out.reshape(-1), cfg.channels, cfg.rows, cfg.cols, np.asarray(x, f64), np.asarray(y, f64),
+        out.reshape(-1), C, R, W, np.asarray(x, f64), np.asarray(y, f64),
         np.asarray(length, f64), np.asarray(width, f64), np.asarray(start, np.int64), np.asarray(src, np.int64),
         np.asarray(trow, np.int64), np.asarray(centre_y, f64), float(cfg.behind), float(cfg.half_width),
-        float(cfg.px_per_m_x), float(cfg.px_per_m_y), bool(cfg.antialias),
+        float(cfg.px_per_m_x), float(cfg.px_per_m_y), bool(cfg.antialias), int(lanes), float(LANE_WIDTH), th, tw,
     )  # fmt: skip
-    out[:, cfg.frames] = lane_rows_of(cfg, lanes, centre_y)[:, :, None]
     return out
+
+
+def tiled_to_planes(cfg: BevConfig, x: np.ndarray, tiles: tuple[int, int]) -> np.ndarray:
+    """A tiled raster of :func:`render_history` as (n, channels, rows, cols)."""
+    th, tw = tiles
+    n = x.shape[0]
+    t = x.reshape(n, cfg.rows // th, cfg.cols // tw, cfg.channels, th, tw)
+    return np.ascontiguousarray(t.transpose(0, 3, 1, 4, 2, 5)).reshape(n, cfg.channels, cfg.rows, cfg.cols)
 
 
 def lane_rows_of(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
@@ -182,17 +199,22 @@ def lane_rows_of(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _history_kernel(flat, C, R, W, x, y, length, width, start, src, trow, centre_y, behind, half_width, ppx, ppy,
-                    antialias):  # fmt: skip  # noqa: ANN001 - numba
+                    antialias, lanes, lane_width, th, tw):  # fmt: skip  # noqa: ANN001 - numba
     n, F = src.shape
+    tiled = th != R or tw != W
+    stride = C * th * tw if tiled else 0
     for i in range(n):
         y0 = centre_y[i] + half_width
-        for f in range(F):
+        for f in range(F + 1):
+            base = i * C * R * W + (f * th * tw if tiled else f * R * W)
+            if f == F:
+                draw_lane_rows(flat, base, R, W, y0, lanes, lane_width, ppy, antialias, th, tw, stride)
+                continue
             t = trow[i, f]
             x0 = (x[t] - 0.5 * length[t]) - behind
             s = src[i, f]
-            base = (i * C + f) * R * W
             for k in range(start[s], start[s + 1]):
                 cx = x[k] - 0.5 * length[k]
-                draw_box(flat, base, R, W, (cx - 0.5 * length[k] - x0) * ppx, (cx + 0.5 * length[k] - x0) * ppx,
-                         (y0 - y[k] - 0.5 * width[k]) * ppy, (y0 - y[k] + 0.5 * width[k]) * ppy, 1.0, False,
-                         antialias)  # fmt: skip
+                draw_box_tiled(flat, base, R, W, th, tw, stride, (cx - 0.5 * length[k] - x0) * ppx,
+                               (cx + 0.5 * length[k] - x0) * ppx, (y0 - y[k] - 0.5 * width[k]) * ppy,
+                               (y0 - y[k] + 0.5 * width[k]) * ppy, 1.0, False, antialias)  # fmt: skip

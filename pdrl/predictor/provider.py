@@ -22,6 +22,7 @@ from pathlib import Path
 import numba
 import numpy as np
 import torch
+from threadpoolctl import ThreadpoolController
 
 from pdrl.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
 from pdrl.predictor import bev as bevmod
@@ -128,7 +129,8 @@ class _Head:
     def __call__(
         self, f: np.ndarray, state: np.ndarray | None, x: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Feature map ``f``, state vector, and the raster ``x`` (read by the track branch only)."""
+        """Feature map ``f``, state vector, and the raster ``x`` as (B, channels, rows, cols) (read by
+        the track branch only)."""
         w, d, B = self.w, self.d, f.shape[0]
         hr, hc = self.hr, self.hc
         if self.gather is not None:
@@ -171,18 +173,47 @@ class _Head:
         return e / e.sum(axis=1, keepdims=True), np.clip(out[:, 3], 0.0, HORIZON)
 
 
-def _conv_stack(net: InferenceCNN):
-    """``x -> feature map``: :class:`InferenceCNN`'s convolutions with in-place ReLUs (eager: on
-    these small batches TorchScript's frozen graph measured slower)."""
-    F = torch.nn.functional
-    convs = [(getattr(net, f"w{i}"), getattr(net, f"b{i}"), st, pd) for i, (st, pd) in enumerate(net.conv_args)]
+class _Convs:
+    """:class:`InferenceCNN`'s convolutions (ReLU after each) in numpy, on the tiled raster of
+    :func:`bev.render_history`: the first (patchifying: kernel = stride, no padding) is one matrix
+    product over the raster's rows of patches, the others are matrix products over strided views
+    of their padded, channels-last input. The same function as torch's (to float rounding) at
+    about half its per-call cost on batches of 1-6. ``x`` (B, rows / th, cols / tw, channels * th *
+    tw) -> feature map (B, c2, fr, fc)."""
 
-    def features(x: torch.Tensor) -> torch.Tensor:
-        for w, b, st, pd in convs:
-            x = torch.relu_(F.conv2d(x, w, b, st, pd))
-        return x
+    def __init__(self, net: InferenceCNN) -> None:
+        ws = [getattr(net, f"w{i}").detach().numpy() for i in range(len(net.conv_args))]
+        bs = [getattr(net, f"b{i}").detach().numpy().copy() for i in range(len(net.conv_args))]
+        (stride0, pad0), w0 = net.conv_args[0], ws[0]
+        if tuple(stride0) != tuple(w0.shape[2:]) or tuple(pad0) != (0, 0):
+            raise ValueError(f"_Convs: the first convolution must patchify (kernel = stride, no padding), got "
+                             f"kernel {tuple(w0.shape[2:])}, stride {tuple(stride0)}, padding {tuple(pad0)}")  # fmt: skip
+        self.tiles = (int(stride0[0]), int(stride0[1]))
+        self.w0 = np.ascontiguousarray(w0.transpose(1, 2, 3, 0).reshape(-1, w0.shape[0]))  # (C th tw, c1)
+        self.b0 = bs[0]
+        self.layers = []
+        for (stride, pad), w, b in zip(net.conv_args[1:], ws[1:], bs[1:], strict=True):
+            if stride[0] != stride[1] or pad[0] != pad[1] or w.shape[2] != w.shape[3]:
+                raise ValueError(f"_Convs: square kernels, strides and paddings only, got {w.shape}, {stride}, {pad}")
+            wm = np.ascontiguousarray(w.transpose(2, 3, 1, 0).reshape(-1, w.shape[0]))  # (k k cin, cout)
+            self.layers.append((wm, b, int(w.shape[2]), int(stride[0]), int(pad[0])))
 
-    return features
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        B, H, W, _ = x.shape
+        f = x.reshape(B * H * W, -1) @ self.w0
+        f += self.b0
+        f = np.maximum(f, 0.0, out=f).reshape(B, H, W, -1)
+        for wm, b, k, st, pd in self.layers:
+            H, W, C = f.shape[1:]
+            fp = np.zeros((B, H + 2 * pd, W + 2 * pd, C), np.float32)
+            fp[:, pd : pd + H, pd : pd + W] = f
+            Ho, Wo = (H + 2 * pd - k) // st + 1, (W + 2 * pd - k) // st + 1
+            s0, s1, s2, s3 = fp.strides
+            cols = np.lib.stride_tricks.as_strided(fp, (B, Ho, Wo, k, k, C), (s0, st * s1, st * s2, s1, s2, s3))
+            f = cols.reshape(B * Ho * Wo, k * k * C) @ wm
+            f += b
+            f = np.maximum(f, 0.0, out=f).reshape(B, Ho, Wo, -1)
+        return np.ascontiguousarray(f.transpose(0, 3, 1, 2))
 
 
 class PredictedProvider:
@@ -198,14 +229,18 @@ class PredictedProvider:
         self.checkpoint_path = Path(checkpoint_path)
         self.model, self.bev, payload = load_checkpoint(self.checkpoint_path)
         net = InferenceCNN(self.model)
-        self.convs = _conv_stack(net)
+        self.convs = _Convs(net)
+        # the matrix products are small: one BLAS thread is fastest (and the budget is one core)
+        self._blas = ThreadpoolController().select(user_api="blas").lib_controllers
         self.head = _Head(net)
         self.epoch = payload.get("epoch")
         if threads is not None:
             torch.set_num_threads(threads)
         self._default_lanes = lanes
         self.lanes = lanes if lanes is not None else 3
-        self._buf = np.zeros((6, *self.bev.shape), dtype=np.float32)
+        th, tw = self.convs.tiles
+        C, R, W = self.bev.shape
+        self._buf = np.zeros((6, R // th, W // tw, C * th * tw), dtype=np.float32)  # tiled rasters
 
     def reset(self, scenario_dir: str, seed: int | None = None) -> None:
         m = Path(scenario_dir) / "manifest.json"
@@ -216,23 +251,16 @@ class PredictedProvider:
         """Rasters of the targets present in the history: (m, channels, rows, cols) and the slot of
         each (int64 (m,))."""
         x, slots, _ = self._inputs(history, target_ids, with_state=False)
-        return x, slots
+        return bevmod.tiled_to_planes(self.bev, x, self.convs.tiles), slots
 
     def _inputs(self, history: History, target_ids: np.ndarray, *, with_state: bool):
-        snaps = history.snapshots()
         target_ids = np.asarray(target_ids, dtype=np.int64).ravel()
         F = self.bev.frames
-        if not snaps:
+        ids, start, st, lane = history.stacked(F)
+        S = start.size - 1
+        if S == 0:
             return self._buf[:0], np.zeros(0, np.int64), None
-        snaps = snaps[-F:]
-        S = len(snaps)
-        counts = np.array([s.ids.size for s in snaps], dtype=np.int64)
-        start = np.concatenate([[0], np.cumsum(counts)])
-        ids = np.concatenate([s.ids for s in snaps]).astype(np.int64)
-        x = np.concatenate([s.x for s in snaps])
-        y = np.concatenate([s.y for s in snaps])
-        length = np.concatenate([s.length for s in snaps])
-        width = np.concatenate([s.width for s in snaps])
+        x, y, speed, vy, length, width = st
         slots = np.flatnonzero(target_ids != NO_VEHICLE)
         present, src, trow = _history_rows(ids, start, target_ids[slots], F)
         slots, src, trow = slots[present], src[present], trow[present]
@@ -240,12 +268,9 @@ class PredictedProvider:
         if m == 0:
             return self._buf[:0], slots, None
         out = bevmod.render_history(self.bev, self._buf[:m], x, y, length, width, start, src, trow,
-                                    y[trow[:, -1]], self.lanes)  # fmt: skip
+                                    y[trow[:, -1]], self.lanes, self.convs.tiles)  # fmt: skip
         state = None
         if with_state:  # the state vector at the newest snapshot (candidates: its vehicles)
-            lane = np.concatenate([s.lane for s in snaps]).astype(np.int64)
-            speed = np.concatenate([s.speed for s in snaps])
-            vy = np.concatenate([s.vy for s in snaps])
             state = np.empty((m, STATE_DIM), dtype=np.float32)
             _state_rows(state, trow[:, -1], int(start[S - 1]), int(start[S]), x, y, speed, vy, lane, self.lanes,
                         LANE_WIDTH, RADAR_RANGE)  # fmt: skip
@@ -258,9 +283,15 @@ class PredictedProvider:
         x, slots, state = self._inputs(history, target_ids, with_state=self.model.cfg.state_dim > 0)
         if slots.size == 0:
             return feats
-        with torch.inference_mode():
-            f = self.convs(torch.from_numpy(x)).numpy()
-        prob, ttlc = self.head(f, state, x)
+        planes = bevmod.tiled_to_planes(self.bev, x, self.convs.tiles) if self.head.track is not None else None
+        before = [lib.get_num_threads() for lib in self._blas]
+        for lib in self._blas:
+            lib.set_num_threads(1)
+        try:
+            prob, ttlc = self.head(self.convs(x), state, planes)
+        finally:
+            for lib, n in zip(self._blas, before, strict=True):
+                lib.set_num_threads(n)
         feats[slots, :3] = prob
         feats[slots, 3] = np.minimum(
             np.maximum(prob[:, 0] * HORIZON + (1.0 - prob[:, 0]) * ttlc, 0.0), HORIZON

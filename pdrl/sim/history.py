@@ -7,7 +7,7 @@ from collections import deque
 
 import numpy as np
 
-from pdrl.intention import History, Snapshot
+from pdrl.intention import History, Snapshot, stack_snapshots
 from sumo_net import LANE_WIDTH
 
 
@@ -44,6 +44,15 @@ class LazyHistory(History):
 
     def snapshots(self) -> list[Snapshot]:
         return [self._build(it, self.lanes) for it in self._raw]
+
+    def stacked(self, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        items = list(self._raw)[-last:] if last > 0 else []
+        if any(it[1] is not None and it[2] is None for it in items):  # appended Snapshots
+            return super().stacked(last)
+        for it in items:
+            if it[1] is None:  # pushed lazily
+                it[1], it[2] = it[2]()
+        return stack_snapshots([it[1] for it in items], [it[2] for it in items], None, self.lanes)
 
     def __len__(self) -> int:
         return len(self._raw)

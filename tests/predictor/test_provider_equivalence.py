@@ -7,6 +7,7 @@ import torch
 from test_provider import history_of, samples  # noqa: F401 - fixture
 
 from pdrl.intention import EMPTY_FEATURES, HORIZON, NO_VEHICLE
+from pdrl.predictor.bev import tiled_to_planes
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.provider import PredictedProvider
 from pdrl.predictor.train import TrainConfig, save_checkpoint
@@ -61,6 +62,7 @@ def test_features_equal_the_reference(tmp_path, samples, state_inputs, n_snaps, 
         targets = np.array(([NO_VEHICLE, tid, *others] + [NO_VEHICLE] * 6)[:6])
         got = p.features(h, -1, targets)
         x, slots, state = p._inputs(h, targets, with_state=state_inputs)
+        x = tiled_to_planes(p.bev, x, p.convs.tiles)  # the provider draws patch-major tiles
         if n_snaps == 10:  # full histories: the rasters are the training ones
             own = np.flatnonzero(targets == tid)
             np.testing.assert_allclose(

@@ -127,3 +127,21 @@ def test_compiled_kernel_equals_the_numpy_reference(antialias, with_values):
         draw_boxes_numpy(want, cx, cy, length, width, x0, y0, 1.0, 2.0, plane, vals, antialias)
         np.testing.assert_array_equal(got, want)
         assert got.any()
+
+
+@pytest.mark.parametrize("antialias", [True, False])
+@pytest.mark.parametrize("px_per_m_y", [2.0, 4.0, 0.5])
+def test_compiled_lane_rows_equal_lane_profile(antialias, px_per_m_y):
+    """draw_lane_rows (the env's compiled lane channel) fills every column with lane_profile's rows,
+    bit for bit, for windows straddling the road's edges and lines between rows."""
+    from pdrl.raster import draw_lane_rows
+
+    rng = np.random.default_rng(3)
+    rows, cols = 32, 7
+    y0s = np.concatenate([rng.uniform(-4.0, 20.0, 200), [8.0, 3.75, 4.125, 0.0]])
+    want = lane_profile(3, y0=y0s, px_per_m_y=px_per_m_y, rows=rows, antialias=antialias)
+    got = np.zeros((y0s.size, rows, cols), np.float32)
+    for i, y0 in enumerate(y0s):
+        draw_lane_rows(got.reshape(-1), i * rows * cols, rows, cols, float(y0), 3, 3.75, px_per_m_y, antialias)
+    np.testing.assert_array_equal(got, np.broadcast_to(want[:, :, None], got.shape))
+    assert want.any(axis=1).mean() > 0.5  # most windows show a line
