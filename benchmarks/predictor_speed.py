@@ -114,7 +114,7 @@ def part1(checkpoint: Path, ss: SampleSet, n: int, seed: int = 0, walk: int = 20
             for name in times:
                 w0, c0 = time.perf_counter(), time.process_time()
                 if name == "rasters":
-                    prov.rasters(h, t)
+                    prov.inputs(h, t, with_state=False)
                 else:
                     prov.features(h, -1, t)
                 times[name][0].append(time.perf_counter() - w0)
@@ -143,7 +143,7 @@ def part2(checkpoint: Path, decisions: int, rounds: int) -> dict | None:
         if state == "predicted":
             kw["predictor_checkpoint"] = str(checkpoint)
         envs[state] = gym.make("pdrl/Highway-v0", **kw).unwrapped
-    for env in envs.values():  # warm up: scenario caches, the compiled rasteriser, torch's kernels
+    for env in envs.values():  # warm up: scenario caches, the compiled rasteriser
         env.reset(seed=10_000)
         for _ in range(20):
             if any(env.step(0)[2:4]):
@@ -188,7 +188,7 @@ def main() -> int:
     print(f"\nper decision ({r['targets']:.1f} targets of 6 on average, {r['vehicles']:.0f} vehicles per snapshot, "
           f"10 snapshots):")  # fmt: skip
     print(f"  {'':<24} {'median ms':>10} {'mean ms':>10} {'CPU ms':>10}")
-    print(f"  {'rasterise':<24} {ra[0]:10.3f} {ra[1]:10.3f} {ra[2]:10.3f}")
+    print(f"  {'rasterise (as tiled)':<24} {ra[0]:10.3f} {ra[1]:10.3f} {ra[2]:10.3f}")
     print(f"  {'rasterise + predict':<24} {f[0]:10.3f} {f[1]:10.3f} {f[2]:10.3f}")
     print(f"  budget {BUDGET_MS} ms: median / budget = {f[0] / BUDGET_MS:.2f}, CPU / budget = {f[2] / BUDGET_MS:.2f}"
           f"  -> {'OK' if min(f[0], f[2]) <= BUDGET_MS else 'OVER'}")  # fmt: skip

@@ -224,7 +224,8 @@ class PredictedProvider:
     def __init__(
         self, checkpoint_path: str | Path, *, threads: int | None = None, lanes: int | None = None
     ) -> None:
-        """``threads``: set torch's CPU threads (process-wide) when given. ``lanes``: lane count
+        """``threads``: set torch's CPU threads (process-wide) when given (the forward pass itself is
+        numpy, on one BLAS thread). ``lanes``: lane count
         when no scenario manifest says it (default: read at reset, else 3)."""
         self.checkpoint_path = Path(checkpoint_path)
         self.model, self.bev, payload = load_checkpoint(self.checkpoint_path)
@@ -250,10 +251,16 @@ class PredictedProvider:
     def rasters(self, history: History, target_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rasters of the targets present in the history: (m, channels, rows, cols) and the slot of
         each (int64 (m,))."""
-        x, slots, _ = self._inputs(history, target_ids, with_state=False)
+        x, slots, _ = self.inputs(history, target_ids, with_state=False)
         return bevmod.tiled_to_planes(self.bev, x, self.convs.tiles), slots
 
-    def _inputs(self, history: History, target_ids: np.ndarray, *, with_state: bool):
+    def inputs(
+        self, history: History, target_ids: np.ndarray, *, with_state: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """What the network reads for the targets present in the history: their rasters, tiled
+        (m, rows / th, cols / tw, channels * th * tw) for ``_Convs`` (``bev.tiled_to_planes`` turns
+        them into :meth:`rasters`), the slot of each (int64 (m,)) and, ``with_state``, their state
+        vectors (float32 (m, STATE_DIM)) at the newest snapshot."""
         target_ids = np.asarray(target_ids, dtype=np.int64).ravel()
         F = self.bev.frames
         ids, start, st, lane = history.stacked(F)
@@ -280,7 +287,7 @@ class PredictedProvider:
         target_ids = np.asarray(target_ids, dtype=np.int64).ravel()
         feats = np.empty((target_ids.size, N_FEATURES), dtype=np.float32)
         feats[:] = EMPTY_FEATURES
-        x, slots, state = self._inputs(history, target_ids, with_state=self.model.cfg.state_dim > 0)
+        x, slots, state = self.inputs(history, target_ids, with_state=self.model.cfg.state_dim > 0)
         if slots.size == 0:
             return feats
         planes = bevmod.tiled_to_planes(self.bev, x, self.convs.tiles) if self.head.track is not None else None

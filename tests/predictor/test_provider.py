@@ -77,7 +77,7 @@ def test_online_state_vector_equals_the_training_one(tmp_path, samples):
     i = len(ss) // 4
     h = history_of(ss, i)
     targets = np.array([int(ss.track[i])] + [NO_VEHICLE] * 5)
-    x, slots, state = p._inputs(h, targets, with_state=True)
+    x, slots, state = p.inputs(h, targets, with_state=True)
     np.testing.assert_allclose(state, ss.state([i]), atol=1e-5)
     feats = p.features(h, -1, targets)
     np.testing.assert_allclose(feats[0, :3].sum(), 1.0, rtol=1e-5)

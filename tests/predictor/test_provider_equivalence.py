@@ -61,7 +61,7 @@ def test_features_equal_the_reference(tmp_path, samples, state_inputs, n_snaps, 
         others = [int(v) for v in h.latest.ids if v != tid][:3]
         targets = np.array(([NO_VEHICLE, tid, *others] + [NO_VEHICLE] * 6)[:6])
         got = p.features(h, -1, targets)
-        x, slots, state = p._inputs(h, targets, with_state=state_inputs)
+        x, slots, state = p.inputs(h, targets, with_state=state_inputs)
         x = tiled_to_planes(p.bev, x, p.convs.tiles)  # the provider draws patch-major tiles
         if n_snaps == 10:  # full histories: the rasters are the training ones
             own = np.flatnonzero(targets == tid)
