@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
+from pdrl.predictor.bev import planes_to_tiled
 from pdrl.predictor.dataset import STATE_DIM
 from pdrl.predictor.model import AttentionCNN, InferenceCNN
 from pdrl.predictor.provider import _Convs, _Head
@@ -47,14 +48,6 @@ def torch_convs(net: InferenceCNN):
     return features
 
 
-def tiled(x: np.ndarray, th: int, tw: int) -> np.ndarray:
-    """(B, C, R, W) -> the provider's tiled layout (B, R / th, W / tw, C th tw)."""
-    B, C, R, W = x.shape
-    return np.ascontiguousarray(x.reshape(B, C, R // th, th, W // tw, tw).transpose(0, 2, 4, 1, 3, 5)).reshape(
-        B, R // th, W // tw, C * th * tw
-    )
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=100, help="inputs per round")
@@ -79,7 +72,7 @@ def main() -> None:
     xs = []
     for b in rng.integers(1, 7, args.calls):
         x = rng.random((int(b), *shape), dtype=np.float32)
-        xs.append((x, tiled(x, *tiles), rng.random((int(b), STATE_DIM), dtype=np.float32)))
+        xs.append((x, planes_to_tiled(x, tiles), rng.random((int(b), STATE_DIM), dtype=np.float32)))
     names = list(nets)
     times: dict[str, list[float]] = {k: [] for k in names}
     with torch.inference_mode():

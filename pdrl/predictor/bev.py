@@ -191,6 +191,15 @@ def tiled_to_planes(cfg: BevConfig, x: np.ndarray, tiles: tuple[int, int]) -> np
     return np.ascontiguousarray(t.transpose(0, 3, 1, 4, 2, 5)).reshape(n, cfg.channels, cfg.rows, cfg.cols)
 
 
+def planes_to_tiled(x: np.ndarray, tiles: tuple[int, int]) -> np.ndarray:
+    """(n, channels, rows, cols) as :func:`render_history`'s tiled layout (the inverse of
+    :func:`tiled_to_planes`)."""
+    th, tw = tiles
+    n, C, R, W = x.shape
+    t = x.reshape(n, C, R // th, th, W // tw, tw).transpose(0, 2, 4, 1, 3, 5)
+    return np.ascontiguousarray(t).reshape(n, R // th, W // tw, C * th * tw)
+
+
 def lane_rows_of(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
     """The lane-line channel's rows, (len(centre_y), rows), for windows centred at ``centre_y``."""
     return lane_profile(int(lanes), y0=np.asarray(centre_y, dtype=np.float64) + cfg.half_width,

@@ -101,28 +101,45 @@ def _state_rows(out, t, c0, c1, x, y, speed, vy, lane, lanes, lane_width, radar)
 
 class _Head:
     """:class:`InferenceCNN`'s layers after the convolutions, in numpy: the same function (to float
-    rounding) at a fraction of torch's per-call overhead on six samples. The quadrant pooling is one
-    gather of each window's cells (windows padded by repeating a cell: max is unchanged) and a max."""
+    rounding) at a fraction of torch's per-call overhead on six samples. Each quadrant's pooled
+    features are one gather of its pooling windows' cells (a window padded by repeating a cell: the
+    max is unchanged) and a max, projected by its own block of ``InferenceCNN.w_proj`` (the
+    quadrants as one batched product, not the block-sparse whole: a fifth of the weights to read)."""
 
     def __init__(self, net: InferenceCNN) -> None:
         b = {k: v.detach().numpy().copy() for k, v in net.named_buffers()}
         self.w = b
-        self.d = net.cfg.dim
-        c2 = net.cfg.c2
+        d = self.d = net.cfg.dim
+        c2 = self.c2 = net.cfg.c2
         fr, fc = net.fr, net.fc
         self.hr, self.hc = fr // 2, fc // 2
+        pr, pc = net.pooled  # cells per quadrant (the quadrant itself when not pooled)
+
+        def windows(n_in: int, n_out: int) -> list[np.ndarray]:  # torch's adaptive pooling windows
+            return [np.arange((i * n_in) // n_out, -(-((i + 1) * n_in) // n_out)) for i in range(n_out)]
+
         if net.pool:
-            pr, pc = 2 * net.pooled[0], 2 * net.pooled[1]
-
-            def windows(n_in: int, n_out: int) -> list[np.ndarray]:  # torch's adaptive pooling windows
-                return [np.arange((i * n_in) // n_out, -(-((i + 1) * n_in) // n_out)) for i in range(n_out)]
-
-            wins = [(r[:, None] * fc + c[None, :]).ravel() for r in windows(fr, pr) for c in windows(fc, pc)]
-            k = max(w.size for w in wins)
-            self.gather = np.stack([np.resize(w, k) for w in wins])  # (pr * pc, k) flat cell indices
+            rows, cols = windows(fr, 2 * pr), windows(fc, 2 * pc)
         else:
-            self.gather = None
-        self.c2 = c2
+            rows, cols = [np.array([r]) for r in range(fr)], [np.array([c]) for c in range(fc)]
+        k = max(r.size for r in rows) * max(c.size for c in cols)
+        gather, blocks = [], []
+        for q, (ro, co) in enumerate(((pr, pc), (0, pc), (pr, 0), (0, 0))):  # QUADRANTS; top = left
+            cells, rows_in_proj = [], []
+            for ch in range(c2):  # the model's order of a quadrant's features: (c2, pr, pc)
+                for i in range(ro, ro + pr):
+                    for j in range(co, co + pc):
+                        win = (ch * fr * fc + rows[i][:, None] * fc + cols[j][None, :]).ravel()
+                        cells.append(np.resize(win, k))
+                        rows_in_proj.append((ch * 2 * pr + i) * 2 * pc + j)
+            gather.append(np.stack(cells))
+            blocks.append(b["w_proj"][rows_in_proj, q * d : (q + 1) * d])
+        self.gather = np.stack(gather)  # (4, c2 pr pc, k): flat indices into the feature map
+        self.w_quad = np.ascontiguousarray(np.stack(blocks))  # (4, c2 pr pc, d)
+        self.b_quad = b["b_proj"][: 4 * d].reshape(4, 1, d).copy()
+        n_pooled = c2 * 4 * pr * pc
+        self.w_target = np.ascontiguousarray(b["w_proj"][n_pooled:, 4 * d :])  # the 2 x 2 centre cells
+        self.b_target = b["b_proj"][4 * d :].copy()
         self.track = net.cfg.track_span if net.cfg.track_cols else None
         self.state_enc = net.state_enc
 
@@ -133,16 +150,15 @@ class _Head:
         the track branch only)."""
         w, d, B = self.w, self.d, f.shape[0]
         hr, hc = self.hr, self.hc
-        if self.gather is not None:
-            p = f.reshape(B, self.c2, -1)[:, :, self.gather].max(axis=3).reshape(B, -1)
-        else:
-            p = f.reshape(B, -1)
-        centre = f[:, :, hr - 1 : hr + 1, hc - 1 : hc + 1].reshape(B, -1)
-        qt = np.concatenate([p, centre], axis=1) @ w["w_proj"]
-        qt += w["b_proj"]
-        np.maximum(qt, 0.0, out=qt)
-        q, t = qt[:, : 4 * d].reshape(B, 4, d), qt[:, 4 * d :]
-        a = q @ w["w_k"]
+        pooled = f.reshape(B, -1)[:, self.gather].max(axis=3)  # (B, 4, c2 pr pc)
+        q = np.matmul(pooled.transpose(1, 0, 2), self.w_quad)  # (4, B, d)
+        q += self.b_quad
+        np.maximum(q, 0.0, out=q)
+        q = q.transpose(1, 0, 2)  # (B, 4, d)
+        t = f[:, :, hr - 1 : hr + 1, hc - 1 : hc + 1].reshape(B, -1) @ self.w_target
+        t += self.b_target
+        np.maximum(t, 0.0, out=t)
+        a = (q.reshape(B * 4, d) @ w["w_k"]).reshape(B, 4, d)
         a += w["b_k"]
         a += (t @ w["w_q"])[:, None, :]
         score = (np.tanh(a, out=a) @ w["w_v"]).reshape(B, 4)

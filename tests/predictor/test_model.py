@@ -101,6 +101,10 @@ def test_inference_cnn_is_the_same_function(pool, state_dim, track_cols, state_h
         for prm in m.parameters():
             prm.add_(torch.randn_like(prm) * 0.1)  # non-zero biases
     fast = InferenceCNN(m)
+    from pdrl.predictor.bev import planes_to_tiled
+    from pdrl.predictor.provider import _Convs, _Head
+
+    convs, head = _Convs(fast), _Head(fast)  # the provider's numpy path, on tiled rasters
     for B in (1, 4):
         x = torch.rand(B, 11, 40, 128)
         s = torch.randn(B, state_dim) if state_dim else None
@@ -110,3 +114,7 @@ def test_inference_cnn_is_the_same_function(pool, state_dim, track_cols, state_h
         torch.testing.assert_close(prob, torch.softmax(logits, dim=1), atol=1e-6, rtol=0)
         torch.testing.assert_close(ttlc_fast, ttlc, atol=1e-5, rtol=0)
         assert B == 1 or ttlc.std() > 0
+        prob_np, ttlc_np = head(convs(planes_to_tiled(x.numpy(), convs.tiles)), None if s is None else s.numpy(),
+                                x.numpy())  # fmt: skip
+        np.testing.assert_allclose(prob_np, prob.numpy(), atol=1e-5, rtol=0)
+        np.testing.assert_allclose(ttlc_np, ttlc.numpy(), atol=1e-4, rtol=0)
