@@ -26,9 +26,10 @@ class DemoConfig:
 
     scenario: str = "synthetic"
     """Scenario config (name in scenarios/ or a TOML path); synthetic ones are generated if missing."""
-    predictor_minutes: float = 20.0
-    """Wall-clock cap on the predictor's training (min), a safety net only: early stopping ends it
-    first (about 1 min on 2 idle cores), so the result does not depend on the machine's load."""
+    predictor_minutes: float = 60.0
+    """Wall-clock cap on the predictor's training (min), a safety net only: early stopping (or the
+    trainer's 20 epochs) ends it first, about 3 min on 2 idle cores and 20 min when another job
+    holds one of them, so the result does not depend on the machine's load."""
     predictor_epochs: int | None = None
     """Cap on the predictor's epochs (None: the trainer's default, early stopping decides)."""
     variants: tuple[str, ...] = ("dqn", "double", "averaged", "duelling", "noisy")
