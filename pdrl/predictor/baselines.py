@@ -73,10 +73,10 @@ class Kinematic:
 
 
 class _MLP(nn.Module):
-    def __init__(self, hidden: int = 64) -> None:
+    def __init__(self, hidden: int = 64, inputs: int = STATE_DIM) -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.Linear(STATE_DIM, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+            nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
         )
         self.cls = nn.Linear(hidden, 3)
         self.ttlc = nn.Linear(hidden, 1)
@@ -102,12 +102,13 @@ class StateMLP:
         self.net: _MLP | None = None
 
     def fit(self, train: SampleSet, validation: SampleSet | None = None) -> StateMLP:
-        """Adam on the same loss as the CNN; keeps the epoch with the lowest validation loss."""
+        """Adam on the same loss as the CNN; keeps the epoch with the lowest validation loss. The input
+        width is that of ``train.state()`` (any object with ``state()``, ``label``, ``ttlc``, ``len``)."""
         torch.manual_seed(self.seed)
         rng = np.random.default_rng(self.seed)
-        net = _MLP()
-        opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         X, y, t = (torch.from_numpy(a) for a in (train.state(), train.label, np.nan_to_num(train.ttlc)))
+        net = _MLP(inputs=X.shape[1])
+        opt = torch.optim.Adam(net.parameters(), lr=self.lr)
         val = validation if validation is not None and len(validation) else None
         if val is not None:
             Xv, yv, tv = (torch.from_numpy(a) for a in (val.state(), val.label, np.nan_to_num(val.ttlc)))
