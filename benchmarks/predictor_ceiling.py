@@ -6,7 +6,9 @@ vector. This benchmark asks whether a longer look back holds more information: t
 trained on the state vector (``pdrl.predictor.dataset.state_vector``, neighbours re-selected at each
 instant) of the last ``H * 5 + 1`` instants, concatenated oldest first, for each window H (s).
 With ``--relative`` each older instant also gets the target's displacement from its newest
-position, (x - x_newest) / 100 m and y - y_newest (m). H = 0 is the plain state MLP.
+position, (x - x_newest) / 100 m and y - y_newest (m). ``--stride`` thins the window to fewer
+instants, ``--older target`` keeps only the target's own numbers at the older instants (both
+narrow the input of long windows). H = 0 is the plain state MLP.
 
 Every window is evaluated on ONE sample set: the ``[splits.predictor]`` splits of the scenario
 config, restricted to samples whose target has a full history of the longest window, lane keeping
@@ -40,6 +42,7 @@ from pdrl.predictor.baselines import StateMLP  # noqa: E402
 from pdrl.predictor.dataset import (  # noqa: E402
     CLASSES,
     LK,
+    STATE_DIM,
     DatasetConfig,
     SampleSet,
     build_samples,
@@ -55,6 +58,8 @@ SPLITS = {"train": 0, "validation": 1, "test": 2}
 """Split -> undersampling seed offset, as ``dataset.load_split``."""
 TTLC_BINS = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 """Edges (s) of the true-TTLC bins of the per-bin accuracy; the last bin includes 5 s."""
+TARGET_DIM = 5
+"""The target's own numbers at the head of the state vector (the rest are the six neighbours)."""
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -85,6 +90,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="also give each older instant the target's (x, y) displacement from its newest position",
     )
+    p.add_argument(
+        "--stride",
+        type=float,
+        default=1 / RATE,
+        help="time (s) between the instants a window uses: newest, newest - stride, ... (default: 0.2, all)",
+    )
+    p.add_argument(
+        "--older",
+        choices=("state", "target"),
+        default="state",
+        help="what each older instant gives: the full state vector, or only the target's own first 5 "
+        "numbers (lane offset, lateral speed, speed, lane flags); the newest always gives all 23",
+    )
     p.add_argument("--epochs", type=int, default=60, help="MLP epochs (StateMLP default: 60)")
     p.add_argument(
         "--out", type=Path, default=Path("runs/ceiling"), help="output folder (default: runs/ceiling)"
@@ -92,6 +110,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a = p.parse_args(argv)
     if any(h < 0 for h in a.windows) or any(abs(h * RATE - round(h * RATE)) > 1e-9 for h in a.windows):
         p.error(f"--windows must be >= 0 and multiples of {1 / RATE:g} s, got {a.windows}")
+    k = a.stride * RATE
+    if (
+        k < 1 - 1e-9
+        or abs(k - round(k)) > 1e-9
+        or any(abs(h / a.stride - round(h / a.stride)) > 1e-9 for h in a.windows)
+    ):
+        p.error(f"--stride must be a multiple of {1 / RATE:g} s dividing every window, got {a.stride}")
     a.longest = max(a.windows) if a.longest is None else a.longest
     if a.longest < max(a.windows):
         p.error(f"--longest {a.longest} s is shorter than the longest window {max(a.windows)} s")
@@ -114,11 +139,21 @@ def state_at(ss: SampleSet, col: int) -> np.ndarray:
 class Windowed:
     """A sample set seen through a window: what ``StateMLP`` reads (``state()``, ``label``, ``ttlc``)."""
 
-    def __init__(self, ss: SampleSet, states: list[np.ndarray], window: float, relative: bool) -> None:
-        n = round(window * RATE) + 1
+    def __init__(
+        self,
+        ss: SampleSet,
+        states: list[np.ndarray],
+        window: float,
+        stride: float,
+        relative: bool,
+        older: str,
+    ) -> None:
+        k = round(stride * RATE)
+        n = round(window / stride) + 1
         F = ss.rows.shape[1]
-        cols = range(F - n, F)
-        parts = [states[c] for c in cols]
+        cols = range(F - 1 - k * (n - 1), F, k)
+        width = STATE_DIM if older == "state" else TARGET_DIM
+        parts = [states[c][:, :width] for c in cols[:-1]] + [states[F - 1]]
         if relative and n > 1:
             new = ss.rows[:, -1]
             for c in cols[:-1]:
@@ -175,7 +210,7 @@ def main(argv: list[str] | None = None) -> None:
     bar = tqdm(jobs, desc="fits", unit="fit")
     for h, seed in bar:
         bar.set_postfix(window=f"{h:g}s", seed=seed)
-        view = {s: Windowed(ss, states[s], h, a.relative) for s, ss in sets.items()}
+        view = {s: Windowed(ss, states[s], h, a.stride, a.relative, a.older) for s, ss in sets.items()}
         t0 = time.process_time()
         mlp = StateMLP(seed=seed, epochs=a.epochs).fit(view["train"], view["validation"])
         fit_s = time.process_time() - t0
@@ -191,7 +226,7 @@ def main(argv: list[str] | None = None) -> None:
         )
 
     a.out.mkdir(parents=True, exist_ok=True)
-    tag = f"ceiling-L{a.longest:g}{'-rel' if a.relative else ''}"
+    tag = f"ceiling-L{a.longest:g}-s{a.stride:g}-{a.older}{'-rel' if a.relative else ''}"
     with atomic_file(a.out / f"{tag}.csv") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -212,7 +247,8 @@ def markdown(rows: list[dict], a: argparse.Namespace, counts: dict[str, np.ndarr
         + "; ".join(
             f"{s} {int(c.sum())} ({'/'.join(str(int(n)) for n in c)} LK/RLC/LLC)" for s, c in counts.items()
         )
-        + f". Relative displacement features: {'yes' if a.relative else 'no'}.",
+        + f". Instants every {a.stride:g} s; older instants give: {a.older}"
+        + f"; relative displacement features: {'yes' if a.relative else 'no'}.",
         "",
         "| window (s) | seed | inputs | accuracy | macro F1 | AUC | TTLC RMSE (s) | early (s) | "
         + " | ".join(b.removeprefix("acc_") for b in bins)
