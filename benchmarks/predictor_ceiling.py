@@ -78,6 +78,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="history (s) every sample's target must have; default: the longest window",
     )
+    p.add_argument(
+        "--train-longest",
+        type=float,
+        default=None,
+        help="history (s) the training and validation samples must have (a control: more training samples "
+        "for short windows); the test samples keep --longest; default: --longest",
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="MLP seeds (default: 0 1)")
     p.add_argument(
         "--sample-seed",
@@ -120,6 +127,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a.longest = max(a.windows) if a.longest is None else a.longest
     if a.longest < max(a.windows):
         p.error(f"--longest {a.longest} s is shorter than the longest window {max(a.windows)} s")
+    a.train_longest = a.longest if a.train_longest is None else a.train_longest
+    if a.train_longest < max(a.windows):
+        p.error(f"--train-longest {a.train_longest} s is shorter than the longest window {max(a.windows)} s")
     return a
 
 
@@ -187,21 +197,25 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     root = project_root()
     cfg = load_config(a.config, base=root)
-    frames = round(a.longest * RATE) + 1
-    dcfg = DatasetConfig(frames=frames, step=5, balance=True, seed=a.sample_seed)
-    print(f"samples: targets with a full {a.longest:g} s history ({frames} instants at {RATE} Hz), "
-          f"lane keeping undersampled (seed {a.sample_seed})")  # fmt: skip
+    history = {"train": a.train_longest, "validation": a.train_longest, "test": a.longest}
+    print(f"samples: targets with a full history of {a.longest:g} s (test), {a.train_longest:g} s (train, "
+          f"validation), lane keeping undersampled (seed {a.sample_seed})")  # fmt: skip
     sets: dict[str, SampleSet] = {}
     for split, offset in SPLITS.items():
         scenes = scenes_of_split(cfg.scenario_dir, cfg.split("predictor", split))
+        dcfg = DatasetConfig(
+            frames=round(history[split] * RATE) + 1, step=5, balance=True, seed=a.sample_seed
+        )
         ss = build_samples(scenes, dcfg, split_seed=offset)
         sets[split] = ss
         counts = ", ".join(f"{c} {n}" for c, n in zip(CLASSES, ss.class_counts(), strict=True))
         print(f"  {split:<10} {len(ss):>6} samples ({counts}) from {len(scenes)} scenes")
     # the state vector at every history instant, once per split (the windows slice it)
     need = round(max(a.windows) * RATE) + 1
-    states = {s: [None] * (frames - need) + [state_at(ss, c) for c in range(frames - need, frames)]
-              for s, ss in sets.items()}  # fmt: skip
+    states = {}
+    for s, ss in sets.items():
+        F = ss.rows.shape[1]
+        states[s] = [None] * (F - need) + [state_at(ss, c) for c in range(F - need, F)]
     events = event_ids(sets["test"])
     test = sets["test"]
 
@@ -226,7 +240,8 @@ def main(argv: list[str] | None = None) -> None:
         )
 
     a.out.mkdir(parents=True, exist_ok=True)
-    tag = f"ceiling-L{a.longest:g}-s{a.stride:g}-{a.older}{'-rel' if a.relative else ''}"
+    train_tag = "" if a.train_longest == a.longest else f"-T{a.train_longest:g}"
+    tag = f"ceiling-L{a.longest:g}{train_tag}-s{a.stride:g}-{a.older}{'-rel' if a.relative else ''}"
     with atomic_file(a.out / f"{tag}.csv") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -243,7 +258,8 @@ def main(argv: list[str] | None = None) -> None:
 def markdown(rows: list[dict], a: argparse.Namespace, counts: dict[str, np.ndarray]) -> str:
     bins = [k for k in rows[0] if k.startswith("acc_")]
     lines = [
-        f"Windows on one sample set: targets with a full {a.longest:g} s history; "
+        f"Windows on one sample set: targets with a full {a.longest:g} s history "
+        f"({a.train_longest:g} s for training and validation); "
         + "; ".join(
             f"{s} {int(c.sum())} ({'/'.join(str(int(n)) for n in c)} LK/RLC/LLC)" for s, c in counts.items()
         )
@@ -262,7 +278,39 @@ def markdown(rows: list[dict], a: argparse.Namespace, counts: dict[str, np.ndarr
             + " | ".join(f"{r[b]:.3f}" for b in bins)
             + " |"
         )
+    lines += ["", summary_table(rows, bins)]
     return "\n".join(lines) + "\n"
+
+
+def summary_table(rows: list[dict], bins: list[str]) -> str:
+    """Per window, mean (and standard deviation over seeds) of F1 and RMSE, F1 against the first window."""
+    windows = sorted({r["window_s"] for r in rows})
+    by = {h: [r for r in rows if r["window_s"] == h] for h in windows}
+    mean = {
+        h: {k: float(np.mean([r[k] for r in rs])) for k in ("f1_macro", "ttlc_rmse", *bins)}
+        for h, rs in by.items()
+    }
+    sd = {
+        h: {k: float(np.std([r[k] for r in rs])) for k in ("f1_macro", "ttlc_rmse")} for h, rs in by.items()
+    }
+    ref = mean[windows[0]]["f1_macro"]
+    lines = [
+        f"Mean over seeds ({', '.join(str(r['seed']) for r in by[windows[0]])}; +- population standard deviation):",
+        "",
+        f"| window (s) | macro F1 | F1 - F1(H={windows[0]:g}) | TTLC RMSE (s) | "
+        + " | ".join(b.removeprefix("acc_") for b in bins)
+        + " |",
+        "|" + "---|" * (4 + len(bins)),
+    ]
+    for h in windows:
+        m = mean[h]
+        lines.append(
+            f"| {h:g} | {m['f1_macro']:.3f} +- {sd[h]['f1_macro']:.3f} | {m['f1_macro'] - ref:+.3f} | "
+            f"{m['ttlc_rmse']:.3f} +- {sd[h]['ttlc_rmse']:.3f} | "
+            + " | ".join(f"{m[b]:.3f}" for b in bins)
+            + " |"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
