@@ -15,10 +15,17 @@ config, restricted to samples whose target has a full history of the longest win
 undersampled (seed ``--sample-seed``) to balance the classes as the project does. Model seeds
 vary only the MLP's initialisation and batch order. Metrics from ``pdrl.predictor.metrics``;
 accuracy per true-TTLC bin is the share of lane-change samples of that bin classified right, LK
-the share of lane-keep samples classified right. Results: runs/ceiling/ceiling.{csv,md}.
+the share of lane-keep samples classified right. ``--train-longest 2`` is a control: training and
+validation samples need only a 2 s history (2.7 times as many), the test set stays the same.
+Results: ``runs/ceiling/ceiling-L<longest>[-T<train>]-s<stride>-<older>[-rel].{csv,md}`` (per
+seed, then mean and spread over the seeds). About 1.5 min CPU for the first command:
 
     PYTHONPATH=. nice -n 10 /work/venv/bin/python benchmarks/predictor_ceiling.py \
-        --windows 0 2 4 6 8 --seeds 0 1 --relative
+        --windows 0 1 2 4 6 8 --seeds 0 1 --relative
+    # narrower long windows: one instant a second, neighbours only at the newest instant
+    ... --windows 0 1 2 4 6 8 --stride 1 --older target --relative
+    # control: the same 8 s test set, models trained on every sample with a 2 s history
+    ... --windows 0 1 2 --longest 8 --train-longest 2 --stride 1 --older target --relative
 """
 
 from __future__ import annotations

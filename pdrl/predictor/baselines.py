@@ -75,9 +75,7 @@ class Kinematic:
 class _MLP(nn.Module):
     def __init__(self, hidden: int = 64, inputs: int = STATE_DIM) -> None:
         super().__init__()
-        self.body = nn.Sequential(
-            nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
-        )
+        self.body = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.cls = nn.Linear(hidden, 3)
         self.ttlc = nn.Linear(hidden, 1)
 
