@@ -19,8 +19,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from sumo_net import LANE_WIDTH
-
 EGO_ID = -1
 """Id of the ego in snapshots."""
 NO_VEHICLE = -2
@@ -56,20 +54,15 @@ class Snapshot:
     """int8 (n,): lane index of the centre, 0 = rightmost."""
 
 
-def stack_snapshots(ids: list, states: list, lanes: list | None, n_lanes: int = 0):
-    """:meth:`History.stacked` from per-snapshot ids, (6, n) state matrices and lanes (None: from the
-    lateral centres, as the env's snapshots compute them, clipped to ``n_lanes``)."""
-    counts = np.array([i.size for i in ids], dtype=np.int64)
-    start = np.zeros(counts.size + 1, dtype=np.int64)
-    np.cumsum(counts, out=start[1:])
+def stack_snapshots(ids: list, states: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-snapshot ids and (6, n) state matrices end to end: ids, start and state of
+    :meth:`History.stacked`."""
+    start = np.zeros(len(ids) + 1, dtype=np.int64)
+    np.cumsum([i.size for i in ids], out=start[1:])
     if not ids:
-        return np.zeros(0, np.int64), start, np.zeros((6, 0)), np.zeros(0, np.int64)
+        return np.zeros(0, np.int64), start, np.zeros((6, 0))
     state = np.concatenate(states, axis=1).astype(np.float64, copy=False)
-    if lanes is None:
-        lane = np.clip(state[1] // LANE_WIDTH, 0, n_lanes - 1).astype(np.int64)
-    else:
-        lane = np.concatenate(lanes).astype(np.int64)
-    return np.concatenate(ids).astype(np.int64, copy=False), start, state, lane
+    return np.concatenate(ids).astype(np.int64, copy=False), start, state
 
 
 class History:
@@ -94,10 +87,11 @@ class History:
         snapshot s at rows ``start[s]:start[s + 1]``, oldest first), state (float64 (6, N): x, y,
         speed, vy, length, width) and lane (int64 (N,))."""
         snaps = self.snapshots()[-last:] if last > 0 else []
-        return stack_snapshots(
-            [s.ids for s in snaps], [np.stack([s.x, s.y, s.speed, s.vy, s.length, s.width]) for s in snaps],
-            [s.lane for s in snaps],
+        ids, start, state = stack_snapshots(
+            [s.ids for s in snaps], [np.stack([s.x, s.y, s.speed, s.vy, s.length, s.width]) for s in snaps]
         )
+        lane = np.concatenate([s.lane for s in snaps]).astype(np.int64) if snaps else np.zeros(0, np.int64)
+        return ids, start, state, lane
 
     def __len__(self) -> int:
         return len(self._items)

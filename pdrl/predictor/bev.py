@@ -210,12 +210,11 @@ def lane_rows_of(cfg: BevConfig, lanes: int, centre_y) -> np.ndarray:
 def _history_kernel(flat, C, R, W, x, y, length, width, start, src, trow, centre_y, behind, half_width, ppx, ppy,
                     antialias, lanes, lane_width, th, tw):  # fmt: skip  # noqa: ANN001 - numba
     n, F = src.shape
-    tiled = th != R or tw != W
-    stride = C * th * tw if tiled else 0
+    stride = C * th * tw  # (th, tw) = (R, W): one tile per channel, the row-major layout
     for i in range(n):
         y0 = centre_y[i] + half_width
         for f in range(F + 1):
-            base = i * C * R * W + (f * th * tw if tiled else f * R * W)
+            base = i * C * R * W + f * th * tw
             if f == F:
                 draw_lane_rows(flat, base, R, W, y0, lanes, lane_width, ppy, antialias, th, tw, stride)
                 continue

@@ -11,6 +11,11 @@ from pdrl.intention import History, Snapshot, stack_snapshots
 from sumo_net import LANE_WIDTH
 
 
+def lane_index(y: np.ndarray, lanes: int) -> np.ndarray:
+    """int8 lane index of lateral centres (m), clipped to the road: the snapshots' ``lane``."""
+    return np.clip(y // LANE_WIDTH, 0, lanes - 1).astype(np.int8)
+
+
 class LazyHistory(History):
     def __init__(self, maxlen: int = 10, period: float = 0.2, lanes: int = 3) -> None:
         super().__init__(maxlen, period)
@@ -32,14 +37,18 @@ class LazyHistory(History):
         self._raw.append([snap.time, snap.ids, None, snap])
 
     @staticmethod
+    def _assembled(item: list) -> list:
+        if item[1] is None:  # pushed lazily
+            item[1], item[2] = item[2]()
+        return item
+
+    @staticmethod
     def _build(item: list, lanes: int) -> Snapshot:
         if item[3] is None:
-            if item[1] is None:  # pushed lazily
-                item[1], item[2] = item[2]()
-            time, ids, m, _ = item
+            time, ids, m, _ = LazyHistory._assembled(item)
             x, y, speed, vy, length, width = m
             item[3] = Snapshot(time=time, ids=ids, x=x, y=y, speed=speed, vy=vy, length=length, width=width,
-                               lane=np.clip(y // LANE_WIDTH, 0, lanes - 1).astype(np.int8))
+                               lane=lane_index(y, lanes))
         return item[3]
 
     def snapshots(self) -> list[Snapshot]:
@@ -49,10 +58,9 @@ class LazyHistory(History):
         items = list(self._raw)[-last:] if last > 0 else []
         if any(it[1] is not None and it[2] is None for it in items):  # appended Snapshots
             return super().stacked(last)
-        for it in items:
-            if it[1] is None:  # pushed lazily
-                it[1], it[2] = it[2]()
-        return stack_snapshots([it[1] for it in items], [it[2] for it in items], None, self.lanes)
+        items = [self._assembled(it) for it in items]
+        ids, start, state = stack_snapshots([it[1] for it in items], [it[2] for it in items])
+        return ids, start, state, lane_index(state[1], self.lanes).astype(np.int64)
 
     def __len__(self) -> int:
         return len(self._raw)
