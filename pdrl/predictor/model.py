@@ -290,9 +290,7 @@ class InferenceCNN(nn.Module):
         ctx = torch.bmm(att[:, None, :], q).reshape(B, d)
         parts = [t, ctx]
         if self.cfg.track_cols:
-            a, b = self.cfg.track_span
-            m = x[:, :-1, :, a:b].sum(dim=3)  # track_profiles, in place
-            m = m.div_(m.sum(dim=2, keepdim=True).add_(1e-3)).reshape(B, -1)
+            m = track_profiles(x, *self.cfg.track_span)
             parts.append(torch.relu_(torch.addmm(self.b_tr, m, self.w_tr)))
         if state is not None:
             parts.append(torch.relu_(torch.addmm(self.b_se, state, self.w_se)) if self.state_enc else state)
