@@ -2,7 +2,7 @@
 
 Plays the keep-lane IDM policy and a random policy on the same test episodes three ways:
 (a) a bare loop in this process (one env, reset/step until done: the floor of what evaluation
-costs); (b) ``pdrl.evaluate`` with one worker process; (c) with two workers. Prints episodes/s,
+costs); (b) ``pdrl.experiments.evaluate`` with one worker process; (c) with two workers. Prints episodes/s,
 decisions/s and the ratios to (a). Also checks that (b) and (c) give identical per-episode rows.
 
     python benchmarks/evaluate_speed.py [--episodes 40] [--scenario synthetic]
@@ -15,8 +15,8 @@ import argparse
 import tempfile
 import time
 
-from pdrl import eval_adapter as ad
-from pdrl.evaluate import EvalConfig, episodes_for, evaluate_runs, methods_for, run_episode
+from pdrl.experiments import runs as ad
+from pdrl.experiments.evaluate import EvalConfig, episodes_for, evaluate_runs, methods_for, run_episode
 
 
 def bare_loop(methods, specs) -> tuple[float, int]:
@@ -60,7 +60,7 @@ def main() -> None:
     print(f"{'':<26}{'s':>8}{'episodes/s':>12}{'decisions/s':>13}{'vs bare':>9}")
     print(f"{'bare loop (1 process)':<26}{t_bare:8.2f}{n / t_bare:12.1f}{decisions / t_bare:13.0f}{1.0:9.2f}")
     for workers, t in times.items():
-        print(f"{f'pdrl.evaluate, {workers} worker(s)':<26}{t:8.2f}{n / t:12.1f}{decisions / t:13.0f}"
+        print(f"{f'pdrl.experiments.evaluate, {workers} worker(s)':<26}{t:8.2f}{n / t:12.1f}{decisions / t:13.0f}"
               f"{t_bare / t:9.2f}")
     print(f"1 worker and 2 workers give identical rows: {same}")
 

@@ -7,7 +7,7 @@ Trains every variant with ``pdrl train``'s defaults (the paper's preset) on the 
 DRL train split (synthetic by default), then runs the deterministic policy (best model on the
 validation split, else the final model), the keep-lane IDM policy (action 0 always: the ego only
 follows its IDM), MOBIL lane changes on the same IDM and a random policy (uniform over the actions
-that have an effect), from ``pdrl.policies``, on the same episodes of the test split (episode i
+that have an effect), from ``pdrl.envs.rules``, on the same episodes of the test split (episode i
 resets with seed ``--eval-seed + i``, so every policy meets the same recordings and ego starts).
 Prints collisions per 100 episodes with Wilson 95 % intervals, the share the ego caused, goal rate,
 mean lane changes and score, and writes them to ``results/learning-<state>.json``.
@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pdrl.agents import PDRLDQN, AgentConfig, variant_names  # noqa: E402
-from pdrl.train import TrainConfig, TrainError, train  # noqa: E402
+from pdrl.experiments.train import TrainConfig, TrainError, train  # noqa: E402
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     import pdrl  # noqa: F401 - registers the env ids
 
     env = gym.make(base.env_id, **base.env_kwargs_for("test", args.eval_seed))
-    from pdrl.policies import make_policy
+    from pdrl.envs.rules import make_policy
 
     policies = {}
     for label, name in (("keep-lane IDM", "keep"), ("MOBIL", "mobil"), ("random", "random")):

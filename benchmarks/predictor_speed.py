@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdrl.intention import NO_VEHICLE, History, Snapshot
+from pdrl.sim.intention import NO_VEHICLE, History, Snapshot
 from pdrl.predictor.dataset import DatasetConfig, SampleSet, build_samples, scenes_of_split
 from pdrl.predictor.provider import PredictedProvider
 from sumo_net import LANE_WIDTH

@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pdrl.agents import AgentConfig, make_agent, variant_names  # noqa: E402
-from pdrl.train import TrainConfig, make_vec_env  # noqa: E402
+from pdrl.experiments.train import TrainConfig, make_vec_env  # noqa: E402
 
 PAPER_EPISODES = 7_000
 TARGET_MIN = 30.0

@@ -10,11 +10,11 @@ import importlib
 import sys
 
 COMMANDS = {
-    "train": ("pdrl.train", "train a DQN variant"),
-    "render": ("pdrl.render", "write an episode to a GIF/MP4"),
+    "train": ("pdrl.experiments.train", "train a DQN variant"),
+    "render": ("pdrl.envs.render", "write an episode to a GIF/MP4"),
     "predictor": ("pdrl.predictor.cli", "train / evaluate the lane-change intention and TTLC predictor"),
-    "evaluate": ("pdrl.evaluate", "batch evaluation on the test split"),
-    "sweep": ("pdrl.sweep", "train and evaluate a grid of variants x state modes x seeds"),
+    "evaluate": ("pdrl.experiments.evaluate", "batch evaluation on the test split"),
+    "sweep": ("pdrl.experiments.sweep", "train and evaluate a grid of variants x state modes x seeds"),
 }
 
 

@@ -1,4 +1,4 @@
-"""`python -m pdrl.demo --preset ci`: the whole demo pipeline at a tiny budget, in a fresh folder."""
+"""`python -m pdrl.experiments.demo --preset ci`: the whole demo pipeline at a tiny budget, in a fresh folder."""
 
 import os
 import subprocess
@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_demo_ci_preset_runs_the_whole_pipeline(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-m", "pdrl.demo", "--preset", "ci"], cwd=tmp_path, env=env,
+    proc = subprocess.run([sys.executable, "-m", "pdrl.experiments.demo", "--preset", "ci"], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert (tmp_path / "runs/ci/predictor/best.pt").exists()

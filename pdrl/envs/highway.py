@@ -37,9 +37,9 @@ from highd2sumo.splits import load_config
 from pdrl.envs import observation
 from pdrl.envs.config import EnvConfig
 from pdrl.envs.reward import reward, speed_shortfall
-from pdrl.intention import NO_VEHICLE
+from pdrl.sim.intention import NO_VEHICLE
 from pdrl.paths import project_root
-from pdrl.providers import STATE_PROVIDER, make_provider
+from pdrl.envs.providers import STATE_PROVIDER, make_provider
 from pdrl.sim.scenario import ego_candidates, load_scenario, read_index
 from pdrl.sim.session import STEP_LENGTH, get_session
 from pdrl.sim.world import World
@@ -199,7 +199,7 @@ class HighwayEnv(Env):
     def render(self):
         if self.render_mode != "rgb_array" or self.world is None:
             return None
-        from pdrl.render import draw
+        from pdrl.envs.render import draw
 
         return draw(self)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import sumo_net
-from pdrl.intention import FEATURE_NAMES, HORIZON
+from pdrl.sim.intention import FEATURE_NAMES, HORIZON
 from pdrl.sim.geometry import SLOTS
 
 LW = sumo_net.LANE_WIDTH

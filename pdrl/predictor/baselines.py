@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from pdrl.intention import HORIZON
+from pdrl.sim.intention import HORIZON
 from pdrl.predictor.dataset import LK, LLC, RLC, STATE_DIM, SampleSet
 from pdrl.predictor.model import loss_fn
 from sumo_net import LANE_WIDTH

@@ -10,7 +10,7 @@ One sample is ``(frames + 1, rows, cols)`` float32 in [0, 1]:
 
 Across the road every frame of a sample shares one window, centred on the
 target's lateral centre at the newest frame, so the target's lateral drift
-against the lane lines shows over the history. Pixels follow ``pdrl.raster``:
+against the lane lines shows over the history. Pixels follow ``pdrl.predictor.raster``:
 columns grow with x (forwards), rows with -y (left is up). In the converted
 road frame all traffic already drives +x, so no sample needs mirroring. With
 ``antialias`` the pixel values are area coverages, which keeps sub-pixel
@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, fields
 import numba
 import numpy as np
 
-from pdrl.raster import draw_box_tiled, draw_boxes, draw_lane_rows, lane_profile
+from pdrl.predictor.raster import draw_box_tiled, draw_boxes, draw_lane_rows, lane_profile
 from sumo_net import LANE_WIDTH
 
 

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, fields
 import torch
 from torch import nn
 
-from pdrl.intention import HORIZON
+from pdrl.sim.intention import HORIZON
 
 QUADRANTS = ("front-right", "front-left", "back-right", "back-left")
 

@@ -1,6 +1,6 @@
 """``PredictedProvider``: the neighbours' (P_LK, P_RLC, P_LLC, TTLC) from a trained predictor.
 
-Works from the env's :class:`pdrl.intention.History` alone (every vehicle, the
+Works from the env's :class:`pdrl.sim.intention.History` alone (every vehicle, the
 ego included, every 0.2 s), so it serves replayed and reactive traffic alike.
 Per decision the targets' rows, rasters and state vectors come from compiled
 (numba) passes over the stacked history, and go through the network in one
@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from threadpoolctl import ThreadpoolController
 
-from pdrl.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
 from pdrl.predictor import bev as bevmod
 from pdrl.predictor.dataset import RADAR_RANGE, STATE_DIM
 from pdrl.predictor.model import InferenceCNN

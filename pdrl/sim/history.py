@@ -1,4 +1,4 @@
-"""The env's vehicle history: a pdrl.intention.History that stores raw arrays and builds the
+"""The env's vehicle history: a pdrl.sim.intention.History that stores raw arrays and builds the
 :class:`Snapshot` objects only when a provider reads them (most steps nobody does)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from collections import deque
 
 import numpy as np
 
-from pdrl.intention import History, Snapshot, stack_snapshots
+from pdrl.sim.intention import History, Snapshot, stack_snapshots
 from sumo_net import LANE_WIDTH
 
 

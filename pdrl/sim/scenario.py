@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 from highd2sumo.errors import ScenarioError
 
 MANOEUVRES = ("LK", "RLC", "LLC")
-"""Codes 0, 1, 2 of ``Scenario.manoeuvre``, in the order of pdrl.intention.FEATURE_NAMES."""
+"""Codes 0, 1, 2 of ``Scenario.manoeuvre``, in the order of pdrl.sim.intention.FEATURE_NAMES."""
 TRAJ_COLUMNS = ("frame", "id", "x", "y", "speed", "vy", "lane", "manoeuvre", "ttlc", "class", "length", "width")
 VEH_COLUMNS = ("id", "class", "length", "width", "first_frame", "last_frame", "x_first", "x_last", "lane_first")
 MANIFEST_KEYS = ("lanes", "first_frame", "last_frame", "stretch", "recording", "direction", "step_length")

@@ -19,7 +19,7 @@ from functools import partial
 import numpy as np
 
 import sumo_net
-from pdrl.intention import EGO_ID, Snapshot
+from pdrl.sim.intention import EGO_ID, Snapshot
 from pdrl.sim import geometry
 from pdrl.sim.history import LazyHistory
 from pdrl.sim.idm import IDMParams, idm_accel

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from pdrl.agents import PDRLDQN, variant_names
-from pdrl.train import main
+from pdrl.experiments.train import main
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = "tests.agents.tiny_env:TinyHighway-v0"

@@ -8,7 +8,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pdrl
 from pdrl.envs import EnvConfig
-from pdrl.providers import make_provider
+from pdrl.envs.providers import make_provider
 from pdrl.sim.session import SimulationError, get_session
 
 

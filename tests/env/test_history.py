@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pdrl.intention import EGO_ID, History
+from pdrl.sim.intention import EGO_ID, History
 from pdrl.sim.history import LazyHistory
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from pdrl.eval_adapter import TrainSpec
-from pdrl.evaluate import EvalConfig, evaluate_runs
-from pdrl.executors import WorkerPool
-from pdrl.results import write_results
+from pdrl.experiments.runs import TrainSpec
+from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
+from pdrl.experiments.executors import WorkerPool
+from pdrl.experiments.tables import write_results
 from tests.evaluate import toy
 
 EPISODES = 12

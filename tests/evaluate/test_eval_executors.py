@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from pdrl.executors import WorkerPool, import_ray, run_tasks
+from pdrl.experiments.executors import WorkerPool, import_ray, run_tasks
 
 
 def test_pool_argument_checks():

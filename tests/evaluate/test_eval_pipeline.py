@@ -5,9 +5,9 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from pdrl import eval_adapter as ad
-from pdrl import evaluate
-from pdrl.evaluate import EPISODE_COLUMNS
+from pdrl.experiments import runs as ad
+from pdrl.experiments import evaluate
+from pdrl.experiments.evaluate import EPISODE_COLUMNS
 from tests.evaluate import toy
 from tests.evaluate.conftest import EPISODES, RUN_CELLS
 

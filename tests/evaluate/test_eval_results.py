@@ -7,8 +7,8 @@ import math
 import pandas as pd
 import pytest
 
-from pdrl.evaluate import EPISODE_COLUMNS, episodes_frame, read_episodes, write_episodes
-from pdrl.results import (
+from pdrl.experiments.evaluate import EPISODE_COLUMNS, episodes_frame, read_episodes, write_episodes
+from pdrl.experiments.tables import (
     canonical_variant,
     method_metrics,
     run_metrics,
@@ -16,7 +16,7 @@ from pdrl.results import (
     table2_markdown,
     write_results,
 )
-from pdrl.stats_ci import t_interval, wilson_interval
+from pdrl.experiments.stats import t_interval, wilson_interval
 
 
 def _episodes(method_specs):
@@ -128,7 +128,7 @@ def test_read_episodes_errors(tmp_path):
 
 
 def test_results_cli_rebuilds_tables_from_the_file(tmp_path, capsys):
-    from pdrl import results
+    from pdrl.experiments import tables as results
 
     write_episodes(_episodes(SPECS), tmp_path)
     assert results.main([str(tmp_path), "--no-figures"]) == 0

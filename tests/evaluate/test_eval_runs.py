@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from pdrl import eval_adapter as ad
+from pdrl.experiments import runs as ad
 
 
 def _run(tmp_path, name="Highway-v0__dqn__base__s3__20260101-120000", models=("best_model.zip", "final_model.zip"),
@@ -29,7 +29,7 @@ def test_read_run_as_pdrl_train_writes_it(tmp_path):
     assert (run.variant, run.state, run.traffic, run.seed) == ("dqn", "base", "replay", 3)
     assert run.model_path == d / "best_model.zip"
     assert ad.read_run(d, model="final").model_path == d / "final_model.zip"
-    # what pdrl.train passes to gymnasium.make, lists frozen to tuples
+    # what pdrl.experiments.train passes to gymnasium.make, lists frozen to tuples
     assert dict(run.env_kwargs) == {"traffic": "replay", "state": "base", "scenario": "synthetic",
                                     "decision_period": 1.0, "recordings": (9, 10)}
 

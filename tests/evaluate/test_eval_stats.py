@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pdrl.stats_ci import betainc, t_cdf, t_interval, t_quantile, wilson_interval
+from pdrl.experiments.stats import betainc, t_cdf, t_interval, t_quantile, wilson_interval
 
 
 @pytest.mark.parametrize("df, q975", [(1, 12.7062047), (2, 4.3026527), (4, 2.7764451), (9, 2.2621572),

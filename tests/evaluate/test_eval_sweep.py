@@ -9,8 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pdrl import sweep
-from pdrl.sweep import SweepConfig, run_sweep
+from pdrl.experiments import sweep
+from pdrl.experiments.sweep import SweepConfig, run_sweep
 from tests.evaluate.conftest import TIMESTEPS, toy_eval_config
 
 CELLS = dict(variants=("dqn",), states=("base", "ground_truth"), seeds=(1,))
@@ -50,7 +50,7 @@ def test_sweep_on_process_pool_matches_in_process_training(tmp_path, scenario_di
 
 
 def test_existing_runs_match_the_whole_cell(tmp_path, scenario_dir, toy_runs):
-    from pdrl.eval_adapter import existing_runs
+    from pdrl.experiments.runs import existing_runs
 
     cells = {(c.variant, c.state, c.seed): c for c in _config(tmp_path, scenario_dir).cells()}
     spec = replace(cells[("dqn", "base", 1)], runs_dir=str(Path(toy_runs[0]).parent))

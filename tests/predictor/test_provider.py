@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from highd2sumo.splits import load_config
-from pdrl.intention import EGO_ID, EMPTY_FEATURES, NO_VEHICLE, History, IntentionProvider, Snapshot
+from pdrl.sim.intention import EGO_ID, EMPTY_FEATURES, NO_VEHICLE, History, IntentionProvider, Snapshot
 from pdrl.predictor.dataset import DatasetConfig, build_samples, scenes_of_split
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.provider import PredictedProvider

@@ -6,7 +6,7 @@ import pytest
 import torch
 from test_provider import history_of, samples  # noqa: F401 - fixture
 
-from pdrl.intention import EMPTY_FEATURES, HORIZON, NO_VEHICLE
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, NO_VEHICLE
 from pdrl.predictor.bev import tiled_to_planes
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.provider import PredictedProvider

@@ -1,9 +1,9 @@
-"""pdrl.raster: known boxes give known pixels; windows, planes, markings, mirroring."""
+"""pdrl.predictor.raster: known boxes give known pixels; windows, planes, markings, mirroring."""
 
 import numpy as np
 import pytest
 
-from pdrl.raster import box_centre_x, crop, lane_markings, lane_profile, rasterize_boxes
+from pdrl.predictor.raster import box_centre_x, crop, lane_markings, lane_profile, rasterize_boxes
 
 GEOM = dict(px_per_m_x=1.0, px_per_m_y=4.0)
 
@@ -112,7 +112,7 @@ def test_mirroring_turns_the_other_carriageway():
 def test_compiled_kernel_equals_the_numpy_reference(antialias, with_values):
     """The numba kernel behind draw_boxes draws bit for bit what the vectorised numpy version draws:
     boxes partly outside, thinner than a pixel, overlapping, in several planes."""
-    from pdrl.raster import draw_boxes, draw_boxes_numpy
+    from pdrl.predictor.raster import draw_boxes, draw_boxes_numpy
 
     rng = np.random.default_rng(7)
     for _ in range(10):
@@ -134,7 +134,7 @@ def test_compiled_kernel_equals_the_numpy_reference(antialias, with_values):
 def test_compiled_lane_rows_equal_lane_profile(antialias, px_per_m_y):
     """draw_lane_rows (the env's compiled lane channel) fills every column with lane_profile's rows,
     bit for bit, for windows straddling the road's edges and lines between rows."""
-    from pdrl.raster import draw_lane_rows
+    from pdrl.predictor.raster import draw_lane_rows
 
     rng = np.random.default_rng(3)
     rows, cols = 32, 7

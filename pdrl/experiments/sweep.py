@@ -1,10 +1,10 @@
 """``pdrl sweep``: train and evaluate the grid variants x state modes x seeds.
 
-Every cell is trained by ``pdrl.train`` in a worker process of its own (a local
+Every cell is trained by ``pdrl.experiments.train`` in a worker process of its own (a local
 spawn pool by default, or one Ray task per cell with ``--backend ray``), then all
 runs and the rule-based policies are evaluated on the same test episodes
-(``pdrl.evaluate``, same backend) and the tables and figures are written
-(``pdrl.results``). A cell's result depends only on its seed and config, never on
+(``pdrl.experiments.evaluate``, same backend) and the tables and figures are written
+(``pdrl.experiments.tables``). A cell's result depends only on its seed and config, never on
 the backend or on which worker ran it.
 
 With a Ray cluster (``--address``) the run directories and the scenarios must be
@@ -25,10 +25,10 @@ from typing import Any
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
-from pdrl import eval_adapter as ad
-from pdrl.evaluate import EvalConfig, evaluate_runs
-from pdrl.executors import BACKENDS, WorkerPool
-from pdrl.results import STATES, VARIANTS, write_results
+from pdrl.experiments import runs as ad
+from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
+from pdrl.experiments.executors import BACKENDS, WorkerPool
+from pdrl.experiments.tables import STATES, VARIANTS, write_results
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class SweepConfig:
     scenario: str | None = None
     """Scenario config (name or TOML path) to train on; None: the trainer's default (synthetic)."""
     trainer: str | None = None
-    """``module:function`` that trains one TrainSpec; None: ``pdrl.train.train_from_spec``."""
+    """``module:function`` that trains one TrainSpec; None: ``pdrl.experiments.train.train_from_spec``."""
     train_extra: tuple[tuple[str, Any], ...] = field(default=())
     """Further trainer config fields, (name, value) pairs."""
     predictor_checkpoint: str | None = None
@@ -102,7 +102,7 @@ class SweepConfig:
 
 def train_cell(task: tuple[ad.TrainSpec, str | None, bool]) -> str:
     """Worker entry point: train one cell (or reuse / resume its run), return its run directory."""
-    from pdrl.evaluate import release_env
+    from pdrl.experiments.evaluate import release_env
 
     spec, trainer, reuse = task
     release_env()  # libsumo: one simulation per process

@@ -1,7 +1,7 @@
 """The one place where evaluation, results and sweeps touch the env, the agents and training.
 
-Everything here follows the interfaces of ``pdrl.env`` / ``pdrl.policies`` (the
-gymnasium env and the rule-based policies) and ``pdrl.agents`` / ``pdrl.train``
+Everything here follows the interfaces of ``pdrl.env`` / ``pdrl.envs.rules`` (the
+gymnasium env and the rule-based policies) and ``pdrl.agents`` / ``pdrl.experiments.train``
 (run directories, saved models, training logs). When one of them changes, this
 module changes, nothing else.
 
@@ -12,10 +12,10 @@ Facts relied on (branches env and agents, December 2026):
   ``.recording``) and ``env.unwrapped.ego_slots(name)``; ``reset(seed=, options={"scenario",
   "ego_id"})``; final ``info`` with collision, at_fault, cause, end, time, distance,
   mean_speed, lane_changes; action 0 keeps the lane. Building the env does not start SUMO.
-- agents: a run directory holds ``config.json`` (``pdrl.train.TrainConfig`` as a dict: env_id,
+- agents: a run directory holds ``config.json`` (``pdrl.experiments.train.TrainConfig`` as a dict: env_id,
   state, traffic, scenario, seed, env_kwargs as a JSON string, agent.variant),
   ``best_model.zip`` / ``final_model.zip`` (``pdrl.agents.PDRLDQN.load``) and ``episodes.csv``
-  (episode, timesteps, score, loss, ...); ``pdrl.train.train(TrainConfig) -> run_dir``.
+  (episode, timesteps, score, loss, ...); ``pdrl.experiments.train.train(TrainConfig) -> run_dir``.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ KNOWN_RULES = ("idm", "mobil", "random")
 """Every rule-based policy evaluation can run ("random": uniform over the actions with an effect,
 reseeded from each episode's seed)."""
 _ENV_POLICY_NAMES = {"idm": "keep", "mobil": "mobil", "random": "random"}
-"""Our names -> ``pdrl.policies.make_policy`` names."""
+"""Our names -> ``pdrl.envs.rules.make_policy`` names."""
 RUN_CONFIG_FILES = ("config.json",)
 """Names of a run directory's resolved config, first match wins."""
 MODEL_FILES = {"best": ("best_model.zip",), "final": ("final_model.zip",)}
@@ -166,7 +166,7 @@ def _flatten(cfg: Mapping[str, Any]) -> dict[str, Any]:
 def _pdrl_env_kwargs(cfg_path: Path, flat: Mapping[str, Any]) -> dict[str, Any]:
     """The env keywords a ``pdrl train`` run trained with (predictor checkpoint and decision
     period included), from its TrainConfig; split and seed are the evaluation's own."""
-    from pdrl.train import TrainError, config_from_json
+    from pdrl.experiments.train import TrainError, config_from_json
 
     try:
         tc = config_from_json(cfg_path)
@@ -281,13 +281,13 @@ def rule_policy_missing(name: str, env_id: str = ENV_ID) -> str | None:
         return f"{name}: unknown; known: {', '.join(KNOWN_RULES)}"
     if name == "idm" or not env_id.startswith("pdrl/"):
         return None  # keep lane is action 0 with the env's IDM; other envs carry rule_policy()
-    if importlib.util.find_spec("pdrl.policies") is None:
-        return f"{name}: pdrl.policies (the env branch's rule-based policies) is not available"
+    if importlib.util.find_spec("pdrl.envs.rules") is None:
+        return f"{name}: pdrl.envs.rules (the env branch's rule-based policies) is not available"
     return None
 
 
 def make_rule_policy(name: str, env) -> Policy:
-    """Keep-lane IDM ("idm"), MOBIL ("mobil") or random ("random") from ``pdrl.policies``, acting
+    """Keep-lane IDM ("idm"), MOBIL ("mobil") or random ("random") from ``pdrl.envs.rules``, acting
     in ``env``. The returned policy has ``reseed(seed)``, called at every episode start."""
     if name not in KNOWN_RULES:
         raise ValueError(f"unknown rule-based policy {name!r}; known: {', '.join(KNOWN_RULES)}")
@@ -297,12 +297,12 @@ def make_rule_policy(name: str, env) -> Policy:
         act.reseed = lambda seed: None
         return act
     try:
-        policies = importlib.import_module("pdrl.policies")
+        policies = importlib.import_module("pdrl.envs.rules")
     except ModuleNotFoundError:
         policies = None
     if policies is None:
         if name != "idm":
-            raise RuntimeError(f"{name} needs pdrl.policies (branch env), which is not available here")
+            raise RuntimeError(f"{name} needs pdrl.envs.rules (branch env), which is not available here")
         keep = lambda obs: 0  # noqa: E731  (action 0 keeps the lane; the env's IDM drives)
         keep.reseed = lambda seed: None
         return keep
@@ -345,7 +345,7 @@ def read_training_log(run_dir: str | Path) -> pd.DataFrame:
 
 @dataclass(frozen=True)
 class TrainSpec:
-    """One cell of a sweep: what ``pdrl.train`` is asked to train."""
+    """One cell of a sweep: what ``pdrl.experiments.train`` is asked to train."""
 
     variant: str
     state: str
@@ -364,8 +364,8 @@ def train(spec: TrainSpec, trainer: str | None = None, reuse: bool = True) -> st
     """Train one run in this process and return its run directory.
 
     ``trainer``: ``module:function`` called as ``function(spec)``; None means
-    :func:`train_with_pdrl` (``pdrl.train``). ``reuse``: a finished run of the same cell in
-    ``spec.runs_dir`` is returned as it is, and (with ``pdrl.train``) an unfinished one with a
+    :func:`train_with_pdrl` (``pdrl.experiments.train``). ``reuse``: a finished run of the same cell in
+    ``spec.runs_dir`` is returned as it is, and (with ``pdrl.experiments.train``) an unfinished one with a
     checkpoint is resumed, so a killed sweep continues where it stopped."""
     import torch
 
@@ -404,7 +404,7 @@ def _same_cell(run_dir: Path, spec: TrainSpec) -> bool:
     except (OSError, json.JSONDecodeError):
         return False
     flat = _flatten(cfg)
-    from pdrl.results import canonical_variant
+    from pdrl.experiments.tables import canonical_variant
 
     if canonical_variant(str(flat.get("variant", ""))) != canonical_variant(spec.variant):
         return False
@@ -435,8 +435,8 @@ def _resume_with_pdrl(run_dir: Path) -> Path | None:
     """``pdrl train --resume run_dir`` when the run has a complete checkpoint; None otherwise."""
     try:
         from pdrl.agents.callbacks import find_checkpoint
-        from pdrl.train import config_from_json
-        from pdrl.train import train as pdrl_train
+        from pdrl.experiments.train import config_from_json
+        from pdrl.experiments.train import train as pdrl_train
     except (ModuleNotFoundError, ImportError):
         return None
     if find_checkpoint(run_dir) is None:
@@ -446,16 +446,16 @@ def _resume_with_pdrl(run_dir: Path) -> Path | None:
 
 
 def train_with_pdrl(spec: TrainSpec) -> Path:
-    """``pdrl.train.train`` on the TrainConfig of ``spec``; ``spec.extra`` sets TrainConfig
+    """``pdrl.experiments.train.train`` on the TrainConfig of ``spec``; ``spec.extra`` sets TrainConfig
     fields, or AgentConfig fields (by name, or as ``agent.NAME``)."""
     import dataclasses
 
     try:
         from pdrl.agents.config import AgentConfig
-        from pdrl.train import TrainConfig, TrainError
-        from pdrl.train import train as pdrl_train
+        from pdrl.experiments.train import TrainConfig, TrainError
+        from pdrl.experiments.train import train as pdrl_train
     except ModuleNotFoundError as exc:
-        raise RuntimeError(f"pdrl.train is not available ({exc}); is the agents branch merged?") from None
+        raise RuntimeError(f"pdrl.experiments.train is not available ({exc}); is the agents branch merged?") from None
     train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
     agent_fields = {f.name for f in dataclasses.fields(AgentConfig)}
     top: dict[str, Any] = {}

@@ -1,4 +1,4 @@
-"""Top-down pictures of an episode (numpy, via pdrl.raster) and ``pdrl render`` (GIF via Pillow).
+"""Top-down pictures of an episode (numpy, via pdrl.predictor.raster) and ``pdrl render`` (GIF via Pillow).
 
 The picture shows the observed stretch: lanes and markings, the goal line, the traffic (grey,
 trucks darker), the ego (red) and its six neighbours coloured by their intention when the env
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdrl import raster
+from pdrl.predictor import raster
 from sumo_net import LANE_WIDTH
 
 PX_X, PX_Y = 2.0, 6.0
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     from PIL import Image
 
     import pdrl  # noqa: F401
-    from pdrl.policies import make_policy
+    from pdrl.envs.rules import make_policy
 
     env = gym.make("pdrl/Highway-v0", render_mode="rgb_array", scenario=args.scenario,
                    scenario_dir=args.scenario_dir, recordings=[args.recording], traffic=args.traffic,

@@ -5,7 +5,7 @@ one ego slot of one test recording: a recorded car that crosses the observed
 stretch, replaced by the ego. The episode list is drawn once from the test split
 with a seed and is the same for every method, so methods are compared on the
 same tests. Every episode's outcome goes to ``episodes.csv`` and
-``episodes.parquet``; the tables and figures (``pdrl.results``) are computed from
+``episodes.parquet``; the tables and figures (``pdrl.experiments.tables``) are computed from
 that file alone.
 """
 
@@ -25,8 +25,8 @@ import numpy as np
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file, atomic_path
-from pdrl import eval_adapter as ad
-from pdrl.executors import BACKENDS, WorkerPool
+from pdrl.experiments import runs as ad
+from pdrl.experiments.executors import BACKENDS, WorkerPool
 
 EPISODE_COLUMNS = [
     "method", "kind", "variant", "state", "traffic", "seed", "run", "episode", "scenario",
@@ -122,7 +122,7 @@ class EvalConfig:
 
 def episode_list(slots: pd.DataFrame, episodes: int | None, seed: int) -> list[EpisodeSpec]:
     """The deterministic list of test episodes from the split's ego slots (columns scenario,
-    recording, ego_id, as :func:`pdrl.eval_adapter.ego_slots` gives them).
+    recording, ego_id, as :func:`pdrl.experiments.runs.ego_slots` gives them).
 
     Each scenario's slots are shuffled with ``seed``; the list then takes one slot from each
     scenario in turn (sorted by name), so every recording is represented and the list for N
@@ -446,7 +446,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")
         df = evaluate_runs(args.run_dirs, args.out, cfg)
-        from pdrl.results import write_results
+        from pdrl.experiments.tables import write_results
 
         paths = write_results(df, args.out, run_dirs=args.run_dirs if not args.no_figures else None,
                               figures=not args.no_figures)

@@ -1,7 +1,7 @@
 """Intention providers by name: ``none``, ``ground_truth`` and (lazily) ``predicted``.
 
 ``make_provider(name, checkpoint=None)`` returns an object implementing
-:class:`pdrl.intention.IntentionProvider`. ``predicted`` is
+:class:`pdrl.sim.intention.IntentionProvider`. ``predicted`` is
 ``pdrl.predictor.provider.PredictedProvider(checkpoint)``, imported only when asked for.
 """
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdrl.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
 from pdrl.sim.scenario import load_scenario
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file, atomic_path
-from pdrl.stats_ci import t_interval, wilson_interval
+from pdrl.experiments.stats import t_interval, wilson_interval
 
 VARIANTS = {"dqn": "DQN", "double": "Double DQN", "averaged": "Averaged DQN",
             "duelling": "Duelling DQN", "noisy": "Noisy DQN"}
@@ -279,7 +279,7 @@ def plot_training(run_dirs: Sequence[str | Path], out_dir: str | Path) -> dict[s
     """The paper's loss and score figures: per state mode, one curve per variant (mean over
     seeds, band = min..max over seeds), from the runs' training logs.
     Writes ``loss_<state>.png`` and ``score_<state>.png``; states without logs are skipped."""
-    from pdrl import eval_adapter as ad
+    from pdrl.experiments import runs as ad
 
     series: dict[tuple[str, str, str], list[tuple[np.ndarray, np.ndarray]]] = {}
     for d in run_dirs:
@@ -325,7 +325,7 @@ def plot_training(run_dirs: Sequence[str | Path], out_dir: str | Path) -> dict[s
 
 
 def _has_model(run_dir) -> bool:
-    from pdrl import eval_adapter as ad
+    from pdrl.experiments import runs as ad
 
     try:
         ad.read_run(run_dir, model="final")
@@ -357,7 +357,7 @@ def write_results(episodes: pd.DataFrame | str | Path, out_dir: str | Path, *,
     ``episodes``: the per-episode table or the path of ``episodes.parquet``/``.csv``.
     ``run_dirs``: the training runs whose logs give the loss and score figures.
     Returns name -> path of every file written."""
-    from pdrl.evaluate import read_episodes
+    from pdrl.experiments.evaluate import read_episodes
 
     df = episodes if isinstance(episodes, pd.DataFrame) else read_episodes(episodes)
     out = Path(out_dir)
@@ -383,12 +383,12 @@ def write_results(episodes: pd.DataFrame | str | Path, out_dir: str | Path, *,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pdrl.results EPISODES [--out DIR] [--runs RUN_DIR...]``: rebuild the tables and
+    """``python -m pdrl.experiments.tables EPISODES [--out DIR] [--runs RUN_DIR...]``: rebuild the tables and
     figures from a per-episode file alone."""
     import argparse
     import sys
 
-    p = argparse.ArgumentParser(prog="python -m pdrl.results",
+    p = argparse.ArgumentParser(prog="python -m pdrl.experiments.tables",
                                 description="Rebuild Table II, the summary tables and the figures from a "
                                             "per-episode file written by `pdrl evaluate`.")
     p.add_argument("episodes", help="episodes.parquet / episodes.csv, or the folder holding it")
@@ -402,7 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         paths = write_results(src, out, run_dirs=args.runs, figures=not args.no_figures)
     except (FileNotFoundError, ValueError) as exc:
-        print(f"pdrl.results: {exc}", file=sys.stderr)
+        print(f"pdrl.experiments.tables: {exc}", file=sys.stderr)
         return 2
     for name, path in paths.items():
         print(f"  {name:<18} {path}")
