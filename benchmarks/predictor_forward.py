@@ -24,12 +24,12 @@ from pdrl.predictor.bev import planes_to_tiled
 from pdrl.predictor.dataset import STATE_DIM
 from pdrl.predictor.model import AttentionCNN, InferenceCNN
 from pdrl.predictor.provider import _Convs, _Head
-from pdrl.predictor.train import TrainConfig
+from pdrl.predictor.train import PredictorTrainConfig
 
 VARIANTS = {
-    "old default (state raw)": TrainConfig(state_hidden=0),
-    "default (state encoder 64)": TrainConfig(),
-    "default + track branch 8": TrainConfig(track_cols=8),
+    "old default (state raw)": PredictorTrainConfig(state_hidden=0),
+    "default (state encoder 64)": PredictorTrainConfig(),
+    "default + track branch 8": PredictorTrainConfig(track_cols=8),
 }
 BEFORE = "default, torch convolutions"
 
@@ -56,7 +56,7 @@ def main() -> None:
     torch.set_num_threads(1)
     threadpool_limits(1, user_api="blas")
     nets = {}
-    for name, tc in {BEFORE: TrainConfig(), **VARIANTS}.items():
+    for name, tc in {BEFORE: PredictorTrainConfig(), **VARIANTS}.items():
         torch.manual_seed(0)
         net = InferenceCNN(AttentionCNN(tc.model_config()).eval())
         head = _Head(net)
@@ -66,9 +66,9 @@ def main() -> None:
         else:
             convs = _Convs(net)
             nets[name] = lambda x, t, s, c=convs, h=head: h(c(t), s, x)
-    tiles = _Convs(InferenceCNN(AttentionCNN(TrainConfig().model_config()).eval())).tiles
+    tiles = _Convs(InferenceCNN(AttentionCNN(PredictorTrainConfig().model_config()).eval())).tiles
     rng = np.random.default_rng(0)
-    shape = TrainConfig().bev.shape
+    shape = PredictorTrainConfig().bev.shape
     xs = []
     for b in rng.integers(1, 7, args.calls):
         x = rng.random((int(b), *shape), dtype=np.float32)

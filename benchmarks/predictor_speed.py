@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdrl.sim.intention import NO_VEHICLE, History, Snapshot
 from pdrl.predictor.dataset import DatasetConfig, SampleSet, build_samples, scenes_of_split
 from pdrl.predictor.provider import PredictedProvider
+from pdrl.sim.history import NO_VEHICLE, History, Snapshot
 from sumo_net import LANE_WIDTH
 
 BUDGET_MS = 2.0
@@ -39,10 +39,11 @@ def _checkpoint(arg: str | None) -> tuple[Path, str]:
     found = sorted(glob.glob("runs/predictor__*/best.pt"), key=os.path.getmtime)
     if found:
         return Path(found[-1]), "newest run"
+    from pdrl.predictor.checkpoint import save_checkpoint
     from pdrl.predictor.model import AttentionCNN
-    from pdrl.predictor.train import TrainConfig, save_checkpoint
+    from pdrl.predictor.train import PredictorTrainConfig
 
-    tc = TrainConfig()
+    tc = PredictorTrainConfig()
     path = Path(tempfile.mkdtemp()) / "untrained.pt"
     save_checkpoint(path, AttentionCNN(tc.model_config()), tc, {"epoch": 0})
     return path, "untrained default model (same cost as a trained one)"

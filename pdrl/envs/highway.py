@@ -36,10 +36,10 @@ from gymnasium import Env, spaces
 from highd2sumo.splits import load_config
 from pdrl.envs import observation
 from pdrl.envs.config import EnvConfig
-from pdrl.envs.reward import reward, speed_shortfall
-from pdrl.sim.intention import NO_VEHICLE
-from pdrl.paths import project_root
 from pdrl.envs.providers import STATE_PROVIDER, make_provider
+from pdrl.envs.reward import reward, speed_shortfall
+from pdrl.paths import project_root
+from pdrl.sim.history import NO_VEHICLE
 from pdrl.sim.scenario import ego_candidates, load_scenario, read_index
 from pdrl.sim.session import STEP_LENGTH, get_session
 from pdrl.sim.world import World

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 import sumo_net
-from pdrl.sim.intention import FEATURE_NAMES, HORIZON
 from pdrl.sim.geometry import SLOTS
+from pdrl.sim.intention import FEATURE_NAMES, HORIZON
 
 LW = sumo_net.LANE_WIDTH
 

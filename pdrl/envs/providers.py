@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
+from pdrl.sim.history import NO_VEHICLE, History
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES
 from pdrl.sim.scenario import load_scenario
 
 

@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from pdrl.sim.intention import HORIZON
 from pdrl.predictor.dataset import LK, LLC, RLC, STATE_DIM, SampleSet
 from pdrl.predictor.model import loss_fn
+from pdrl.sim.intention import HORIZON
 from sumo_net import LANE_WIDTH
 
 

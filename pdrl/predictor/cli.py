@@ -7,13 +7,13 @@ import sys
 from pathlib import Path
 
 from pdrl.predictor.bev import BevConfig
-from pdrl.predictor.train import TrainConfig
+from pdrl.predictor.train import PredictorTrainConfig
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pdrl predictor", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
-    d = TrainConfig()
+    d = PredictorTrainConfig()
     t = sub.add_parser("train", help="train the attention CNN (early stopping on the validation split)")
     t.add_argument(
         "--config", default="synthetic", help="scenario config name or TOML path (default: synthetic)"
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
 
     root = project_root()
     if args.cmd == "train":
-        cfg = TrainConfig(
+        cfg = PredictorTrainConfig(
             seed=args.seed, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, ttlc_weight=args.ttlc_weight,
             patience=args.patience, max_minutes=args.max_minutes, threads=args.threads,
             bev=BevConfig(behind=args.behind, ahead=args.ahead, half_width=args.half_width, px_per_m_y=args.px_per_m_y),

@@ -27,8 +27,8 @@ import pyarrow.parquet as pq
 from highd2sumo.atomic import atomic_path
 from highd2sumo.errors import ScenarioError
 from highd2sumo.splits import load_config
-from pdrl.sim.intention import HORIZON
 from pdrl.predictor import bev as bevmod
+from pdrl.sim.intention import HORIZON
 from sumo_net import LANE_WIDTH
 
 CLASSES = ("LK", "RLC", "LLC")

@@ -16,9 +16,10 @@ import torch
 
 from highd2sumo.atomic import atomic_file, atomic_path
 from pdrl.predictor.baselines import Kinematic, StateMLP
+from pdrl.predictor.checkpoint import load_checkpoint
 from pdrl.predictor.dataset import CLASSES, DatasetConfig, SampleSet, load_split
 from pdrl.predictor.metrics import summary
-from pdrl.predictor.train import load_checkpoint, predict
+from pdrl.predictor.train import predict
 
 COLUMNS = (
     "method", "samples", "accuracy", "f1_macro", "auc", "ttlc_rmse", "early_s", "recognised", "events",

@@ -24,11 +24,12 @@ import numpy as np
 import torch
 from threadpoolctl import ThreadpoolController
 
-from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, NO_VEHICLE, History
 from pdrl.predictor import bev as bevmod
+from pdrl.predictor.checkpoint import load_checkpoint
 from pdrl.predictor.dataset import RADAR_RANGE, STATE_DIM
 from pdrl.predictor.model import InferenceCNN
-from pdrl.predictor.train import load_checkpoint
+from pdrl.sim.history import NO_VEHICLE, History
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES
 from sumo_net import LANE_WIDTH
 
 

@@ -19,18 +19,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from highd2sumo.atomic import atomic_file, atomic_path
+from highd2sumo.atomic import atomic_file
 from pdrl.predictor.bev import BevConfig
+from pdrl.predictor.checkpoint import save_checkpoint
 from pdrl.predictor.dataset import STATE_DIM, DatasetConfig, SampleSet, balance, load_split
 from pdrl.predictor.metrics import confusion, per_class
 from pdrl.predictor.model import AttentionCNN, ModelConfig, loss_fn
 
-CHECKPOINT_FORMAT = "pdrl-predictor"
-CHECKPOINT_VERSION = 1
-
 
 @dataclass(frozen=True)
-class TrainConfig:
+class PredictorTrainConfig:
     """Training settings."""
 
     seed: int = 0
@@ -82,11 +80,11 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "patience", "threads"):
             if getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"PredictorTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0 or self.max_minutes <= 0 or self.ttlc_weight < 0:
-            raise ValueError("TrainConfig: lr and max_minutes must be > 0 and ttlc_weight >= 0")
+            raise ValueError("PredictorTrainConfig: lr and max_minutes must be > 0 and ttlc_weight >= 0")
         if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
+            raise ValueError(f"PredictorTrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
 
     def model_config(self) -> ModelConfig:
         b = self.bev
@@ -141,7 +139,7 @@ def predict(
     return np.concatenate(probs), np.concatenate(ttlcs)
 
 
-def _evaluate_loss(model, ss: SampleSet, cfg: TrainConfig) -> dict:
+def _evaluate_loss(model, ss: SampleSet, cfg: PredictorTrainConfig) -> dict:
     prob, tp = predict(model, ss, cfg.bev)
     label = torch.from_numpy(ss.label)
     ttlc = torch.from_numpy(np.nan_to_num(ss.ttlc))
@@ -155,61 +153,13 @@ def _evaluate_loss(model, ss: SampleSet, cfg: TrainConfig) -> dict:
             "accuracy": float((prob.argmax(axis=1) == ss.label).mean())}  # fmt: skip
 
 
-def save_checkpoint(path: Path, model: AttentionCNN, cfg: TrainConfig, extra: dict) -> None:
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "bev": cfg.bev.to_dict(),
-        "model": model.cfg.to_dict(),
-        "train": {k: v for k, v in asdict(cfg).items() if k != "bev"},
-        "state_dict": model.state_dict(),
-        **extra,
-    }
-    with atomic_path(Path(path)) as tmp:
-        torch.save(payload, tmp)
-
-
-def load_checkpoint(path: str | Path) -> tuple[AttentionCNN, BevConfig, dict]:
-    """The model (eval mode), its BevConfig and the whole payload; clear errors for a missing or
-    foreign checkpoint."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(
-            f"predictor checkpoint {path} not found; train one with `pdrl predictor train`"
-        )
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling problem means "not our checkpoint"
-        raise ValueError(f"{path}: not a predictor checkpoint ({type(exc).__name__}: {exc})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(
-            f"{path}: not a predictor checkpoint (field 'format' should be '{CHECKPOINT_FORMAT}')"
-        )
-    if payload.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(
-            f"{path}: checkpoint version {payload.get('version')}; expected {CHECKPOINT_VERSION}"
-        )
-    bev = BevConfig.from_dict(payload["bev"])
-    mcfg = ModelConfig.from_dict(payload["model"])
-    if mcfg.channels != bev.channels or mcfg.rows != bev.rows or mcfg.cols != bev.cols:
-        raise ValueError(
-            f"{path}: model input {mcfg.channels}x{mcfg.rows}x{mcfg.cols} does not match its raster {bev.shape}"
-        )
-    model = AttentionCNN(mcfg)
-    try:
-        model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
-        raise ValueError(f"{path}: weights do not match the model they declare: {exc}") from None
-    return model.eval(), bev, payload
-
-
 def run_dir_for(dataset: str, seed: int, runs: Path) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     return Path(runs) / f"predictor__{dataset}__s{seed}__{stamp}"
 
 
 def train(
-    cfg: TrainConfig,
+    cfg: PredictorTrainConfig,
     *,
     config: str | Path = "synthetic",
     root: Path | None = None,

@@ -1,14 +1,93 @@
-"""The env's vehicle history: a pdrl.sim.intention.History that stores raw arrays and builds the
-:class:`Snapshot` objects only when a provider reads them (most steps nobody does)."""
+"""Every vehicle's recent states: :class:`Snapshot` (all vehicles at one instant), :class:`History`
+(the last few, taken every ``period`` seconds; the ego under id ``EGO_ID``) and the env's
+:class:`LazyHistory`, which stores raw arrays and builds the Snapshot objects only when a
+provider reads them (most steps nobody does)."""
 
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
-from pdrl.sim.intention import History, Snapshot, stack_snapshots
 from sumo_net import LANE_WIDTH
+
+EGO_ID = -1
+"""Id of the ego in snapshots."""
+NO_VEHICLE = -2
+"""Id of an empty neighbour slot."""
+
+@dataclass(frozen=True)
+class Snapshot:
+    """All vehicles at one instant, road frame (docs/formats.md)."""
+
+    time: float
+    """Simulation time (s)."""
+    ids: np.ndarray
+    """int64 (n,): HighD ids; the ego is EGO_ID."""
+    x: np.ndarray
+    """float64 (n,): front bumper (m)."""
+    y: np.ndarray
+    """float64 (n,): lateral centre (m, + left)."""
+    speed: np.ndarray
+    """float64 (n,): longitudinal speed (m/s)."""
+    vy: np.ndarray
+    """float64 (n,): lateral speed (m/s, + left)."""
+    length: np.ndarray
+    """float64 (n,) (m)."""
+    width: np.ndarray
+    """float64 (n,) (m)."""
+    lane: np.ndarray
+    """int8 (n,): lane index of the centre, 0 = rightmost."""
+
+
+def stack_snapshots(ids: list, states: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-snapshot ids and (6, n) state matrices end to end: ids, start and state of
+    :meth:`History.stacked`."""
+    start = np.zeros(len(ids) + 1, dtype=np.int64)
+    np.cumsum([i.size for i in ids], out=start[1:])
+    if not ids:
+        return np.zeros(0, np.int64), start, np.zeros((6, 0))
+    state = np.concatenate(states, axis=1).astype(np.float64, copy=False)
+    return np.concatenate(ids).astype(np.int64, copy=False), start, state
+
+
+class History:
+    """The last ``maxlen`` snapshots, oldest first, taken every ``period`` seconds."""
+
+    def __init__(self, maxlen: int = 10, period: float = 0.2) -> None:
+        self.maxlen = maxlen
+        self.period = period
+        self._items: deque[Snapshot] = deque(maxlen=maxlen)
+
+    def clear(self) -> None:
+        self._items.clear()
+
+    def append(self, snap: Snapshot) -> None:
+        self._items.append(snap)
+
+    def snapshots(self) -> list[Snapshot]:
+        return list(self._items)
+
+    def stacked(self, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The newest ``last`` snapshots end to end: ids (int64 (N,)), start (int64 (S + 1,):
+        snapshot s at rows ``start[s]:start[s + 1]``, oldest first), state (float64 (6, N): x, y,
+        speed, vy, length, width) and lane (int64 (N,))."""
+        snaps = self.snapshots()[-last:] if last > 0 else []
+        ids, start, state = stack_snapshots(
+            [s.ids for s in snaps], [np.stack([s.x, s.y, s.speed, s.vy, s.length, s.width]) for s in snaps]
+        )
+        lane = np.concatenate([s.lane for s in snaps]).astype(np.int64) if snaps else np.zeros(0, np.int64)
+        return ids, start, state, lane
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    @property
+    def latest(self) -> Snapshot | None:
+        return self._items[-1] if self._items else None
+
+
 
 
 def lane_index(y: np.ndarray, lanes: int) -> np.ndarray:

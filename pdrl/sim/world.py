@@ -19,9 +19,8 @@ from functools import partial
 import numpy as np
 
 import sumo_net
-from pdrl.sim.intention import EGO_ID, Snapshot
 from pdrl.sim import geometry
-from pdrl.sim.history import LazyHistory
+from pdrl.sim.history import EGO_ID, LazyHistory, Snapshot
 from pdrl.sim.idm import IDMParams, idm_accel
 from pdrl.sim.scenario import Scenario
 from pdrl.sim.session import STEP_LENGTH, Session, SimulationError, raw_calls

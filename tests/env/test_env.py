@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pdrl.envs import observation
-from pdrl.sim.intention import EGO_ID
+from pdrl.sim.history import EGO_ID
 from sumo_net import LANE_WIDTH, lane_center
 from tests.env import scenes
 from tests.env.conftest import ego_track

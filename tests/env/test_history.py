@@ -2,8 +2,7 @@
 
 import numpy as np
 
-from pdrl.sim.intention import EGO_ID, History
-from pdrl.sim.history import LazyHistory
+from pdrl.sim.history import EGO_ID, History, LazyHistory
 
 
 def _state(rng, n):

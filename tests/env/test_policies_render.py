@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
-from pdrl.envs.rules import MOBIL, make_policy
 from pdrl.envs.render import EGO, main
+from pdrl.envs.rules import MOBIL, make_policy
 from tests.env import scenes
 from tests.env.conftest import ego_track
 

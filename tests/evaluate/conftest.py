@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from pdrl.experiments.runs import TrainSpec
 from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
 from pdrl.experiments.executors import WorkerPool
+from pdrl.experiments.runs import TrainSpec
 from pdrl.experiments.tables import write_results
 from tests.evaluate import toy
 

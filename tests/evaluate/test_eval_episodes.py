@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from pdrl.experiments.runs import ego_slots
 from pdrl.experiments.evaluate import EvalConfig, episode_list, episodes_for, methods_for
+from pdrl.experiments.runs import ego_slots
 from tests.evaluate import toy
 
 

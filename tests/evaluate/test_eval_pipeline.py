@@ -5,8 +5,8 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from pdrl.experiments import runs as ad
 from pdrl.experiments import evaluate
+from pdrl.experiments import runs as ad
 from pdrl.experiments.evaluate import EPISODE_COLUMNS
 from tests.evaluate import toy
 from tests.evaluate.conftest import EPISODES, RUN_CELLS

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from pdrl.experiments.evaluate import EPISODE_COLUMNS, episodes_frame, read_episodes, write_episodes
+from pdrl.experiments.stats import t_interval, wilson_interval
 from pdrl.experiments.tables import (
     canonical_variant,
     method_metrics,
@@ -16,7 +17,6 @@ from pdrl.experiments.tables import (
     table2_markdown,
     write_results,
 )
-from pdrl.experiments.stats import t_interval, wilson_interval
 
 
 def _episodes(method_specs):

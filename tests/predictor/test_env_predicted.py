@@ -11,15 +11,16 @@ scenes = pytest.importorskip("tests.env.scenes")
 import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
+from pdrl.predictor.checkpoint import save_checkpoint  # noqa: E402
 from pdrl.predictor.model import AttentionCNN  # noqa: E402
-from pdrl.predictor.train import TrainConfig, save_checkpoint  # noqa: E402
+from pdrl.predictor.train import PredictorTrainConfig  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     d = tmp_path_factory.mktemp("envp")
     scenes.write_scene(d, scenes.traffic(seed=1, minutes=1.0), recording=1, stretch=(0.0, 420.0))
-    tc = TrainConfig()
+    tc = PredictorTrainConfig()
     torch.manual_seed(0)
     ckpt = d / "best.pt"
     save_checkpoint(ckpt, AttentionCNN(tc.model_config()), tc, {"epoch": 1})

@@ -5,15 +5,16 @@ import pytest
 import torch
 
 from pdrl.predictor.bev import BevConfig
+from pdrl.predictor.checkpoint import load_checkpoint, save_checkpoint
 from pdrl.predictor.dataset import load_split
 from pdrl.predictor.model import AttentionCNN, ModelConfig, loss_fn
-from pdrl.predictor.train import TrainConfig, load_checkpoint, save_checkpoint
+from pdrl.predictor.train import PredictorTrainConfig
 
 
 def test_shapes_and_ranges():
-    pure = AttentionCNN(TrainConfig(state_inputs=False).model_config()).eval()
-    hybrid = AttentionCNN(TrainConfig(state_inputs=True).model_config()).eval()
-    x = torch.rand(3, *TrainConfig().bev.shape)
+    pure = AttentionCNN(PredictorTrainConfig(state_inputs=False).model_config()).eval()
+    hybrid = AttentionCNN(PredictorTrainConfig(state_inputs=True).model_config()).eval()
+    x = torch.rand(3, *PredictorTrainConfig().bev.shape)
     for logits, ttlc, att in (pure(x), hybrid(x, torch.rand(3, 23))):
         assert logits.shape == (3, 3) and ttlc.shape == (3,) and att.shape == (3, 4)
         assert torch.all((ttlc >= 0) & (ttlc <= 5))
@@ -30,7 +31,7 @@ def test_overfits_a_tiny_batch(toy):
     rng = np.random.default_rng(0)
     idx = np.concatenate([rng.choice(np.flatnonzero(ss.label == c), 8, replace=False) for c in range(3)])
     # the default model (raster + state vector) on a small window: a fast test
-    tc = TrainConfig(bev=BevConfig(behind=32.0, ahead=32.0, half_width=8.0), dropout=0.0)
+    tc = PredictorTrainConfig(bev=BevConfig(behind=32.0, ahead=32.0, half_width=8.0), dropout=0.0)
     x = torch.from_numpy(ss.bev(idx, tc.bev))
     st = torch.from_numpy(ss.state(idx))
     y = torch.from_numpy(ss.label[idx])
@@ -56,7 +57,7 @@ def test_overfits_a_tiny_batch(toy):
 
 
 def test_checkpoint_round_trip(tmp_path):
-    tc = TrainConfig(c1=8, c2=16)
+    tc = PredictorTrainConfig(c1=8, c2=16)
     torch.manual_seed(1)
     m = AttentionCNN(tc.model_config()).eval()
     save_checkpoint(tmp_path / "best.pt", m, tc, {"epoch": 3, "config": "x"})
@@ -77,7 +78,7 @@ def test_checkpoint_errors(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match="not a predictor checkpoint"):
         load_checkpoint(tmp_path / "junk.pt")
-    tc = TrainConfig()
+    tc = PredictorTrainConfig()
     save_checkpoint(tmp_path / "ok.pt", AttentionCNN(tc.model_config()), tc, {})
     payload = torch.load(tmp_path / "ok.pt", weights_only=True)
     payload["model"]["c2"] = 32  # declares another model than its weights

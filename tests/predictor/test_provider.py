@@ -5,16 +5,18 @@ import pytest
 import torch
 
 from highd2sumo.splits import load_config
-from pdrl.sim.intention import EGO_ID, EMPTY_FEATURES, NO_VEHICLE, History, IntentionProvider, Snapshot
+from pdrl.predictor.checkpoint import save_checkpoint
 from pdrl.predictor.dataset import DatasetConfig, build_samples, scenes_of_split
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.provider import PredictedProvider
-from pdrl.predictor.train import TrainConfig, save_checkpoint
+from pdrl.predictor.train import PredictorTrainConfig
+from pdrl.sim.history import EGO_ID, NO_VEHICLE, History, Snapshot
+from pdrl.sim.intention import EMPTY_FEATURES, IntentionProvider
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
-    tc = TrainConfig()
+    tc = PredictorTrainConfig()
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "best.pt"
     save_checkpoint(path, AttentionCNN(tc.model_config()), tc, {"epoch": 1})
@@ -70,7 +72,7 @@ def test_online_rasters_equal_the_training_rasters(checkpoint, samples):
 
 
 def test_online_state_vector_equals_the_training_one(tmp_path, samples):
-    tc = TrainConfig(state_inputs=True)
+    tc = PredictorTrainConfig(state_inputs=True)
     save_checkpoint(tmp_path / "s.pt", AttentionCNN(tc.model_config()), tc, {"epoch": 1})
     p = PredictedProvider(tmp_path / "s.pt")
     ss = samples

@@ -6,11 +6,13 @@ import pytest
 import torch
 from test_provider import history_of, samples  # noqa: F401 - fixture
 
-from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, NO_VEHICLE
 from pdrl.predictor.bev import tiled_to_planes
+from pdrl.predictor.checkpoint import save_checkpoint
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.provider import PredictedProvider
-from pdrl.predictor.train import TrainConfig, save_checkpoint
+from pdrl.predictor.train import PredictorTrainConfig
+from pdrl.sim.history import NO_VEHICLE
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON
 
 
 def reference_forward(m: AttentionCNN, x: torch.Tensor, state: torch.Tensor | None):
@@ -44,7 +46,7 @@ def reference_forward(m: AttentionCNN, x: torch.Tensor, state: torch.Tensor | No
 @pytest.mark.parametrize("n_snaps", [10, 4])
 @pytest.mark.parametrize("track_cols", [0, 8])
 def test_features_equal_the_reference(tmp_path, samples, state_inputs, n_snaps, track_cols):  # noqa: F811
-    tc = TrainConfig(state_inputs=state_inputs, track_cols=track_cols)
+    tc = PredictorTrainConfig(state_inputs=state_inputs, track_cols=track_cols)
     torch.manual_seed(1)
     model = AttentionCNN(tc.model_config())
     with torch.no_grad():  # every weight and bias non-trivial, so every path shows in the output

@@ -9,7 +9,7 @@ import torch
 from pdrl.predictor.bev import BevConfig
 from pdrl.predictor.cli import main as cli_main
 from pdrl.predictor.dataset import load_split
-from pdrl.predictor.train import TrainConfig, train
+from pdrl.predictor.train import PredictorTrainConfig, train
 
 SMALL = BevConfig(behind=32.0, ahead=32.0, half_width=8.0)
 
@@ -25,7 +25,7 @@ def _small_sets(toy):
 def test_training_is_deterministic_and_writes_a_run(toy, tmp_path):
     base, cfg = toy
     tr, va = _small_sets(toy)
-    tc = TrainConfig(epochs=2, batch_size=64, bev=SMALL, threads=1, seed=3)
+    tc = PredictorTrainConfig(epochs=2, batch_size=64, bev=SMALL, threads=1, seed=3)
     runs = []
     for k in range(2):
         rd = train(
@@ -40,7 +40,7 @@ def test_training_is_deterministic_and_writes_a_run(toy, tmp_path):
     a = torch.load(runs[0] / "last.pt", weights_only=True)["state_dict"]
     b = torch.load(runs[1] / "last.pt", weights_only=True)["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
-    other = train(TrainConfig(epochs=1, batch_size=64, bev=SMALL, threads=1, seed=4), config=cfg, root=base,
+    other = train(PredictorTrainConfig(epochs=1, batch_size=64, bev=SMALL, threads=1, seed=4), config=cfg, root=base,
                   run_dir=tmp_path / "r_other", progress=False, train_set=tr, val_set=va)  # fmt: skip
     c = torch.load(other / "last.pt", weights_only=True)["state_dict"]
     assert not all(torch.equal(a[k], c[k]) for k in a)
@@ -102,7 +102,7 @@ def test_training_with_every_option_is_deterministic(toy, tmp_path):
     the checkpoint holds the EMA weights (they differ from the raw ones after training)."""
     base, cfg = toy
     tr, va = _small_sets(toy)
-    tc = TrainConfig(epochs=2, batch_size=64, bev=SMALL, threads=1, seed=3, ema_decay=0.9, redraw_lk=True,
+    tc = PredictorTrainConfig(epochs=2, batch_size=64, bev=SMALL, threads=1, seed=3, ema_decay=0.9, redraw_lk=True,
                      track_cols=8)  # fmt: skip
     sd = [
         torch.load(train(tc, config=cfg, root=base, run_dir=tmp_path / f"r{k}", progress=False, train_set=tr,
@@ -122,6 +122,6 @@ def test_bad_option_values_are_refused():
     from pdrl.predictor.model import ModelConfig
 
     with pytest.raises(ValueError, match="ema_decay"):
-        TrainConfig(ema_decay=1.0)
+        PredictorTrainConfig(ema_decay=1.0)
     with pytest.raises(ValueError, match="track_cols"):
         ModelConfig(track_cols=7)
