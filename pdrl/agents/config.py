@@ -28,18 +28,46 @@ class Variant:
     """Averaged DQN: number of target snapshots averaged (1 = plain target network)."""
 
 
-VARIANTS: dict[str, Variant] = {
-    "dqn": Variant(),
-    "double": Variant(double=True),
-    "averaged": Variant(averaged_k=5),
-    "duelling": Variant(dueling=True),
-    "noisy": Variant(noisy=True),
+@dataclass(frozen=True)
+class Preset:
+    """A named variant: its switches, its label in tables and figures, and other names for it."""
+
+    switches: Variant
+    label: str
+    aliases: tuple[str, ...] = ()
+
+
+PRESETS: dict[str, Preset] = {
+    "dqn": Preset(Variant(), "DQN", ("vanilla",)),
+    "double": Preset(Variant(double=True), "Double DQN", ("ddqn",)),
+    "averaged": Preset(Variant(averaged_k=5), "Averaged DQN", ("average", "avg")),
+    "duelling": Preset(Variant(dueling=True), "Duelling DQN", ("dueling", "duel")),
+    "noisy": Preset(Variant(noisy=True), "Noisy DQN", ("noisynet",)),
 }
-ALIASES = {"dueling": "duelling", "ddqn": "double", "average": "averaged", "vanilla": "dqn"}
+"""The variant registry, in the paper's Table II order: every other module reads names, labels and
+aliases from here, so a new variant is one entry (plus its switch, if it needs a new one)."""
+VARIANTS: dict[str, Variant] = {name: p.switches for name, p in PRESETS.items()}
+ALIASES: dict[str, str] = {alias: name for name, p in PRESETS.items() for alias in p.aliases}
 
 
 def variant_names() -> list[str]:
-    return list(VARIANTS)
+    return list(PRESETS)
+
+
+def canonical_variant(name: str) -> str:
+    """'Double_DQN', 'double-dqn', 'ddqn' -> 'double'; unknown names come back normalised
+    (lower case, ``_`` for ``-`` and spaces, without a ``dqn`` suffix)."""
+    v = name.strip().lower().replace("-", "_").replace(" ", "_")
+    for suffix in ("_dqn", "dqn"):
+        if v.endswith(suffix) and v != "dqn":
+            v = v[: -len(suffix)].rstrip("_")
+    return ALIASES.get(v, v)
+
+
+def variant_label(name: str) -> str:
+    """The table label of a variant name or alias; an unknown name comes back as it is."""
+    preset_ = PRESETS.get(canonical_variant(name))
+    return preset_.label if preset_ else name
 
 
 def preset(name: str) -> Variant:

@@ -1,6 +1,6 @@
 """An argparse parser generated from a frozen config dataclass; help text from the field docstrings.
 
-Supported field types: bool (``--x/--no-x``), int, float, str, ``Literal[...]`` (choices),
+Supported field types: bool (``--x/--no-x``), int, float, str, ``Literal[...]`` and enums (choices),
 ``X | None`` (default None), ``tuple[int, ...]`` (several values) and nested dataclasses
 (their fields become an argument group, names unprefixed, so they must be unique).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import enum
 import inspect
 import textwrap
 import types
@@ -71,6 +72,8 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser | Any, cls: type) ->
         elif typing.get_origin(tp) is Literal:
             choices = list(typing.get_args(tp))
             parser.add_argument(_flag(f.name), choices=choices, type=type(choices[0]), **kw)
+        elif isinstance(tp, type) and issubclass(tp, enum.Enum):
+            parser.add_argument(_flag(f.name), choices=[m.value for m in tp], type=str, **kw)
         elif typing.get_origin(tp) is tuple:
             item = typing.get_args(tp)[0]
             parser.add_argument(_flag(f.name), nargs="+", type=item, metavar="N", **kw)

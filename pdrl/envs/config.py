@@ -5,13 +5,62 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from pdrl.sim.idm import IDMParams
 from pdrl.sim.session import STEP_LENGTH
 
-TRAFFIC_MODES = ("replay", "reactive")
-STATE_MODES = ("base", "ground_truth", "predicted")
+
+class TrafficMode(StrEnum):
+    """Who drives the recorded vehicles."""
+
+    REPLAY = "replay"
+    """Their recorded trajectories, blind to the ego (the paper's)."""
+    REACTIVE = "reactive"
+    """SUMO, from their recorded entry (they see and react to the ego)."""
+
+
+class StateMode(StrEnum):
+    """What the observation says of the neighbours' intentions."""
+
+    BASE = "base"
+    """Nothing: positions and speeds only (the paper's base state)."""
+    GROUND_TRUTH = "ground_truth"
+    """The recording's own lane-change labels and TTLC."""
+    PREDICTED = "predicted"
+    """The TTLC predictor's output (needs a checkpoint)."""
+
+    @property
+    def label(self) -> str:
+        """The paper's column title."""
+        return {"base": "Base", "ground_truth": "Ground-truth TTLC", "predicted": "Predicted TTLC"}[self.value]
+
+    @property
+    def needs_replay(self) -> bool:
+        """The recorded labels describe the recorded trajectories, which reactive traffic does not follow."""
+        return self is StateMode.GROUND_TRUTH
+
+    @property
+    def needs_checkpoint(self) -> bool:
+        return self is StateMode.PREDICTED
+
+
+TRAFFIC_MODES = tuple(m.value for m in TrafficMode)
+STATE_MODES = tuple(m.value for m in StateMode)
 SPLITS = ("train", "validation", "test")
+
+
+def check_modes(state: str, traffic: str, owner: str = "EnvConfig") -> None:
+    """The one rule between the modes: ground-truth intentions exist for replayed traffic only.
+    A ValueError starting with ``owner`` otherwise (unknown names too)."""
+    for value, enum in ((state, StateMode), (traffic, TrafficMode)):
+        if value not in tuple(enum):
+            raise ValueError(f"{owner}: unknown {enum.__name__} {value!r}; known: {', '.join(enum)}")
+    if StateMode(state).needs_replay and TrafficMode(traffic) is not TrafficMode.REPLAY:
+        raise ValueError(
+            f"{owner}: state '{state}' needs traffic 'replay': the recorded lane-change labels "
+            "describe the recorded trajectories, which reactive traffic does not follow; use traffic "
+            "replay, or state base / predicted with reactive traffic")
 
 
 @dataclass(frozen=True)
@@ -27,9 +76,9 @@ class EnvConfig:
     """DRL split of the scenario config whose recordings the episodes use."""
     recordings: tuple[int, ...] | None = None
     """Recording numbers to use instead of the split's (None: the split's)."""
-    traffic: str = "replay"
+    traffic: TrafficMode = TrafficMode.REPLAY
     """``replay`` (recorded trajectories, the paper's) or ``reactive`` (SUMO drives the recorded vehicles)."""
-    state: str = "base"
+    state: StateMode = StateMode.BASE
     """``base`` (no intentions), ``ground_truth`` (labels, replay only) or ``predicted`` (the TTLC model)."""
     predictor_checkpoint: str | None = None
     """Checkpoint of the TTLC predictor (state ``predicted``)."""
@@ -80,6 +129,8 @@ class EnvConfig:
 
         choice("traffic", TRAFFIC_MODES)
         choice("state", STATE_MODES)
+        object.__setattr__(self, "traffic", TrafficMode(self.traffic))
+        object.__setattr__(self, "state", StateMode(self.state))
         choice("split", SPLITS)
         choice("backend", ("libsumo", "traci"))
         if self.recordings is not None:
@@ -109,10 +160,7 @@ class EnvConfig:
             raise bad("idm", "an IDMParams")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise bad("seed", "an integer >= 0")
-        if self.state == "ground_truth" and self.traffic == "reactive":
-            raise ValueError(
-                "EnvConfig: state='ground_truth' needs traffic='replay': the recorded lane-change labels "
-                "describe the recorded trajectories, which reactive traffic does not follow")
+        check_modes(self.state, self.traffic)
         if self.gui and self.backend != "traci":
             raise bad("gui", "False unless backend='traci'")
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES
+from pdrl.envs.rules import RULES, make_policy
 from pdrl.predictor import raster
 from sumo_net import LANE_WIDTH
 
@@ -73,9 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario-dir", default=None, help="converted scenario folder (overrides the config's)")
     ap.add_argument("--direction", type=int, choices=(1, 2), default=None)
     ap.add_argument("--ego-id", type=int, default=None)
-    ap.add_argument("--policy", choices=("mobil", "keep", "random"), default="mobil")
-    ap.add_argument("--traffic", choices=("replay", "reactive"), default="replay")
-    ap.add_argument("--state", choices=("base", "ground_truth", "predicted"), default="base")
+    ap.add_argument("--policy", choices=[*RULES, *(a for r in RULES.values() for a in r.aliases)], default="mobil")
+    ap.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay")
+    ap.add_argument("--state", choices=STATE_MODES, default="base")
     ap.add_argument("--predictor-checkpoint", default=None)
     ap.add_argument("--decision-period", type=float, default=0.2, help="s; one GIF frame per decision")
     ap.add_argument("--seed", type=int, default=0)
@@ -88,7 +90,6 @@ def main(argv: list[str] | None = None) -> int:
     from PIL import Image
 
     import pdrl  # noqa: F401
-    from pdrl.envs.rules import make_policy
 
     env = gym.make("pdrl/Highway-v0", render_mode="rgb_array", scenario=args.scenario,
                    scenario_dir=args.scenario_dir, recordings=[args.recording], traffic=args.traffic,

@@ -19,7 +19,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -120,10 +122,33 @@ class MOBIL:
         return best
 
 
-POLICIES = {"keep": KeepLane, "mobil": MOBIL, "random": RandomPolicy}
+@dataclass(frozen=True)
+class Rule:
+    """A rule-based policy in the registry: how to build it, its table label, other names."""
+
+    make: Callable[[int], Any]
+    """seed -> a policy with ``act(env) -> action``."""
+    label: str
+    aliases: tuple[str, ...] = ()
 
 
-def make_policy(name: str, seed: int = 0):
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)}")
-    return POLICIES[name](seed) if name == "random" else POLICIES[name]()
+RULES: dict[str, Rule] = {
+    "idm": Rule(lambda seed: KeepLane(), "Keep lane (IDM)", ("keep",)),
+    "mobil": Rule(lambda seed: MOBIL(), "MOBIL"),
+    "random": Rule(RandomPolicy, "Random"),
+}
+"""The rule-based policies, by the name evaluation uses; render and evaluation read them here."""
+_RULE_ALIASES = {alias: name for name, rule in RULES.items() for alias in rule.aliases}
+
+
+def rule_name(name: str) -> str:
+    """The registry name of a rule or alias ("keep" -> "idm"); a ValueError listing them otherwise."""
+    key = _RULE_ALIASES.get(name, name)
+    if key not in RULES:
+        raise ValueError(f"unknown rule-based policy {name!r}; known: {', '.join([*RULES, *_RULE_ALIASES])}")
+    return key
+
+
+def make_policy(name: str, seed: int = 0) -> Any:
+    """The rule-based policy ``name`` (or an alias), seeded (only ``random`` draws)."""
+    return RULES[rule_name(name)].make(seed)

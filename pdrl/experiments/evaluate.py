@@ -5,7 +5,7 @@ one ego slot of one test recording: a recorded car that crosses the observed
 stretch, replaced by the ego. The episode list is drawn once from the test split
 with a seed and is the same for every method, so methods are compared on the
 same tests. Every episode's outcome goes to ``episodes.csv`` and
-``episodes.parquet``; the tables and figures (``pdrl.experiments.tables``) are computed from
+``episodes.parquet``; the tables and figures (``pdrl.experiments.results``) are computed from
 that file alone.
 """
 
@@ -15,8 +15,7 @@ import argparse
 import json
 import math
 import sys
-import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,33 +23,19 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from highd2sumo.atomic import atomic_file, atomic_path
-from pdrl.experiments import runs as ad
+from highd2sumo.atomic import atomic_file
+from pdrl.envs.config import TRAFFIC_MODES, StateMode
+from pdrl.envs.rules import RULES, make_policy
+from pdrl.experiments.episodes import EpisodeSpec, episodes_frame, outcome, write_episodes
 from pdrl.experiments.executors import BACKENDS, WorkerPool
+from pdrl.experiments.runs import ENV_ID, Policy, RunInfo, load_agent, read_run
 
-EPISODE_COLUMNS = [
-    "method", "kind", "variant", "state", "traffic", "seed", "run", "episode", "scenario",
-    "recording", "ego_id", "episode_seed", "result", "collision", "fault", "cause", "distance_m",
-    "duration_s", "mean_speed_mps", "lane_changes", "return", "decisions",
-]
-"""Columns of the per-episode file, in order (docs/evaluation.md)."""
 MAX_DECISIONS = 100_000
 """Safety net: an episode that has not ended after this many decisions is an error."""
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One test: an ego slot of a recording, with the seed its reset gets."""
-
-    episode: int
-    """Position in the episode list (0-based)."""
-    scenario: str
-    """Converted scenario folder name, ``NN-dD``."""
-    recording: int
-    ego_id: int
-    """HighD id of the recorded car the ego replaces."""
-    seed: int
-    """Seed passed to ``env.reset``."""
+RULE_POLICIES = ("idm", "mobil")
+"""The rule-based reference policies evaluated by default: keep-lane IDM, MOBIL lane changes."""
+KNOWN_RULES = tuple(RULES)
+"""Every rule-based policy evaluation can run (``pdrl.envs.rules.RULES``)."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +56,6 @@ class Method:
     env_id: str
     env_kwargs: tuple[tuple[str, Any], ...]
     model_path: str = ""
-    algo: str | None = None
 
 
 @dataclass(frozen=True)
@@ -91,7 +75,7 @@ class EvalConfig:
     """Split of ``[splits.drl]`` to draw the episodes from."""
     recordings: tuple[int, ...] | None = None
     """Use these recordings instead of the split's."""
-    rule_based: tuple[str, ...] = ad.RULE_POLICIES
+    rule_based: tuple[str, ...] = RULE_POLICIES
     """Rule-based policies evaluated beside the runs (per traffic mode of the runs)."""
     model: str = "best"
     """Which saved model of each run: "best" (validation) or "final"."""
@@ -100,7 +84,7 @@ class EvalConfig:
     """Worker processes (None: one per CPU)."""
     address: str | None = None
     """Ray cluster address (backend "ray"); None starts a local Ray."""
-    rule_env_id: str = ad.ENV_ID
+    rule_env_id: str = ENV_ID
     """Env of the rule-based policies when there is no run to take it from."""
     rule_env_kwargs: tuple[tuple[str, Any], ...] = field(default=())
     progress: bool = True
@@ -112,9 +96,9 @@ class EvalConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.model not in ("best", "final"):
             raise ValueError(f"model must be 'best' or 'final', got {self.model!r}")
-        unknown = set(self.rule_based) - set(ad.KNOWN_RULES)
+        unknown = set(self.rule_based) - set(KNOWN_RULES)
         if unknown:
-            raise ValueError(f"unknown rule-based policies {sorted(unknown)}; known: {ad.KNOWN_RULES}")
+            raise ValueError(f"unknown rule-based policies {sorted(unknown)}; known: {KNOWN_RULES}")
 
 
 # --- the episode list -------------------------------------------------------------------------
@@ -122,7 +106,7 @@ class EvalConfig:
 
 def episode_list(slots: pd.DataFrame, episodes: int | None, seed: int) -> list[EpisodeSpec]:
     """The deterministic list of test episodes from the split's ego slots (columns scenario,
-    recording, ego_id, as :func:`pdrl.experiments.runs.ego_slots` gives them).
+    recording, ego_id, as :func:`ego_slots` gives them).
 
     Each scenario's slots are shuffled with ``seed``; the list then takes one slot from each
     scenario in turn (sorted by name), so every recording is represented and the list for N
@@ -165,8 +149,8 @@ def episodes_for(methods: Sequence[Method], cfg: EvalConfig) -> list[EpisodeSpec
                          "pass --scenario (and --scenario-dir / --recordings) to evaluate them on the same one")
     m = next((m for m in methods if m.kind == "rule"), methods[0])
     kwargs = dict(m.env_kwargs)
-    kwargs["state"] = "base"  # the slots do not depend on the state; base needs no predictor
-    return episode_list(ad.ego_slots(m.env_id, kwargs), cfg.episodes, cfg.seed)
+    kwargs["state"] = StateMode.BASE.value  # the slots do not depend on the state; base needs no predictor
+    return episode_list(ego_slots(m.env_id, kwargs), cfg.episodes, cfg.seed)
 
 
 # --- the methods ------------------------------------------------------------------------------
@@ -180,13 +164,13 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
         if getattr(cfg, key) is not None:
             split_kwargs[key] = getattr(cfg, key)
     for d in run_dirs:
-        run = ad.read_run(d, model=cfg.model)
+        run = read_run(d, model=cfg.model)
         kwargs = dict(run.env_kwargs)
         kwargs.update(split_kwargs)
         methods.append(Method(
             method=f"{run.variant}/{run.state}", kind="agent", variant=run.variant, state=run.state,
             traffic=run.traffic, seed=run.seed, run=run.name, env_id=run.env_id,
-            env_kwargs=tuple(sorted(kwargs.items())), model_path=str(run.model_path), algo=run.algo,
+            env_kwargs=tuple(sorted(kwargs.items())), model_path=str(run.model_path),
         ))
     traffics: dict[str, Method | None] = {}
     for m in methods:
@@ -200,15 +184,8 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
         else:
             env_id, kwargs = cfg.rule_env_id, dict(cfg.rule_env_kwargs)
             kwargs.update(split_kwargs)
-        kwargs.update(state="base", traffic=traffic)
-        rules = []
+        kwargs.update(state=StateMode.BASE.value, traffic=traffic)
         for name in cfg.rule_based:
-            why = ad.rule_policy_missing(name, env_id)
-            if why is None:
-                rules.append(name)
-            else:
-                warnings.warn(f"skipping rule-based policy {why}", stacklevel=3)
-        for name in rules:
             methods.append(Method(
                 method=name, kind="rule", variant=name, state="base", traffic=traffic, seed=0, run="",
                 env_id=env_id, env_kwargs=tuple(sorted(kwargs.items())),
@@ -217,6 +194,47 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
 
 
 # --- the worker -------------------------------------------------------------------------------
+
+
+def make_env(env_id: str, kwargs: Mapping[str, Any]) -> Any:
+    """Create the env inside the calling (worker) process; libsumo starts lazily in it."""
+    import gymnasium
+
+    import pdrl  # noqa: F401  (registers pdrl/Highway-v0)
+
+    try:
+        return gymnasium.make(env_id, **dict(kwargs))
+    except gymnasium.error.Error as exc:  # unregistered id, missing module: say which env
+        raise RuntimeError(f"cannot make env {env_id!r}: {exc}") from None
+
+
+def ego_slots(env_id: str, kwargs: Mapping[str, Any]) -> pd.DataFrame:
+    """Every ego slot of the env's split, as the env defines them: columns scenario, recording,
+    ego_id, sorted. Builds the env here (that does not start SUMO) and asks it."""
+    env = make_env(env_id, kwargs)
+    try:
+        base = env.unwrapped
+        rows = [(e.name, int(e.recording), int(v)) for e in base.entries for v in base.ego_slots(e.name)]
+    finally:
+        env.close()
+    df = pd.DataFrame(rows, columns=["scenario", "recording", "ego_id"])
+    return df.sort_values(["scenario", "ego_id"], kind="stable").reset_index(drop=True)
+
+
+def make_rule_policy(name: str, env: Any) -> Policy:
+    """Rule-based policy ``name`` of ``pdrl.envs.rules.RULES`` acting in ``env``. The returned
+    policy has ``reseed(seed)``, called at every episode start (only ``random`` draws)."""
+    holder = [make_policy(name, 0)]
+
+    def act(obs: np.ndarray) -> int:
+        return int(holder[0].act(env))
+
+    def reseed(seed: int) -> None:
+        holder[0] = make_policy(name, seed)
+
+    act.reseed = reseed  # type: ignore[attr-defined]
+    return act
+
 
 _ENV: tuple[Any, Any] | None = None
 _POLICY: tuple[Any, Any] | None = None
@@ -230,7 +248,7 @@ def _env_for(m: Method):
         if _ENV is not None:
             _ENV[1].close()
             _POLICY = None
-        _ENV = (key, ad.make_env(m.env_id, dict(m.env_kwargs)))
+        _ENV = (key, make_env(m.env_id, dict(m.env_kwargs)))
     return _ENV[1]
 
 
@@ -247,19 +265,19 @@ def _policy_for(m: Method, env):
     key = (m.kind, m.method, m.model_path, id(env))
     if _POLICY is None or _POLICY[0] != key:
         if m.kind == "rule":
-            pol = ad.make_rule_policy(m.variant, env)
+            pol = make_rule_policy(m.variant, env)
         else:
-            pol = ad.load_agent(ad.RunInfo(
+            pol = load_agent(RunInfo(
                 run_dir=Path(m.model_path).parent, name=m.run, variant=m.variant, state=m.state,
                 traffic=m.traffic, seed=m.seed, model_path=Path(m.model_path), env_id=m.env_id,
-                env_kwargs=m.env_kwargs, algo=m.algo))
+                env_kwargs=m.env_kwargs))
         _POLICY = (key, pol)
     return _POLICY[1]
 
 
 def run_episode(env, policy, spec: EpisodeSpec) -> dict[str, Any]:
     """Play one episode to its end; returns its outcome (without the method columns)."""
-    obs, _ = ad.reset_episode(env, spec.scenario, spec.recording, spec.ego_id, spec.seed)
+    obs, _ = env.reset(seed=spec.seed, options={"scenario": spec.scenario, "ego_id": spec.ego_id})
     if hasattr(policy, "reseed"):
         policy.reseed(spec.seed)
     total, decisions = 0.0, 0
@@ -271,7 +289,7 @@ def run_episode(env, policy, spec: EpisodeSpec) -> dict[str, Any]:
             break
         if decisions >= MAX_DECISIONS:
             raise RuntimeError(f"episode {spec} did not end after {MAX_DECISIONS} decisions")
-    row = ad.outcome(info, bool(terminated), bool(truncated))
+    row = outcome(info, bool(terminated), bool(truncated))
     row.update({"return": total, "decisions": decisions})
     return row
 
@@ -316,50 +334,6 @@ def run_evaluation(methods: Sequence[Method], specs: Sequence[EpisodeSpec], cfg:
         if own:
             pool.close()
     return episodes_frame([row for part in parts for row in part])
-
-
-def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
-    """The per-episode table with its documented columns and types, in a canonical order."""
-    df = pd.DataFrame(rows, columns=EPISODE_COLUMNS)
-    types = {"seed": "int64", "episode": "int64", "recording": "int64", "ego_id": "int64",
-             "episode_seed": "int64", "collision": "bool", "lane_changes": "int64", "decisions": "int64",
-             "distance_m": "float64", "duration_s": "float64", "mean_speed_mps": "float64",
-             "return": "float64"}
-    df = df.astype(types)
-    for col in ("method", "kind", "variant", "state", "traffic", "run", "scenario", "result", "fault", "cause"):
-        df[col] = df[col].astype(str)
-    return df.sort_values(["kind", "method", "traffic", "seed", "run", "episode"], kind="stable") \
-             .reset_index(drop=True)
-
-
-def write_episodes(df: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
-    """``episodes.csv`` and ``episodes.parquet`` in ``out_dir`` (atomic writes)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"episodes_csv": out / "episodes.csv", "episodes_parquet": out / "episodes.parquet"}
-    with atomic_file(paths["episodes_csv"]) as fh:
-        df.to_csv(fh, index=False, lineterminator="\n")
-    with atomic_path(paths["episodes_parquet"]) as tmp:
-        df.to_parquet(tmp, index=False)
-    return paths
-
-
-def read_episodes(path: str | Path) -> pd.DataFrame:
-    """The per-episode table from ``episodes.parquet``/``.csv`` (or a folder holding one)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "episodes.parquet" if (p / "episodes.parquet").exists() else p / "episodes.csv"
-    if not p.exists():
-        raise FileNotFoundError(f"per-episode file {p} does not exist (run `pdrl evaluate` first)")
-    if p.suffix == ".parquet":
-        df = pd.read_parquet(p)
-    else:  # empty strings are meaningful in fault/cause; only the float columns have NaN
-        floats = ("distance_m", "duration_s", "mean_speed_mps", "return")
-        df = pd.read_csv(p, keep_default_na=False, na_values={c: ["", "NaN", "nan"] for c in floats})
-    missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
-    if missing:
-        raise ValueError(f"{p}: missing column(s) {missing}; expected {EPISODE_COLUMNS}")
-    return episodes_frame(df[EPISODE_COLUMNS].to_dict("records"))
 
 
 def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: EvalConfig | None = None,
@@ -408,11 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario-dir", default=None, help="converted scenarios folder (default: the config's)")
     p.add_argument("--split", default="test", help="split of [splits.drl] to draw episodes from (default test)")
     p.add_argument("--recordings", default=None, help="comma-separated recordings to restrict to")
-    p.add_argument("--rule-based", default=",".join(ad.RULE_POLICIES),
+    p.add_argument("--rule-based", default=",".join(RULE_POLICIES),
                    help="rule-based policies to add, comma-separated, '' for none: idm (keep lane), mobil, "
                         "random (default idm,mobil)")
     p.add_argument("--model", choices=("best", "final"), default="best", help="which saved model of each run")
-    p.add_argument("--traffic", choices=("replay", "reactive"), default="replay",
+    p.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay",
                    help="traffic for the rule-based policies when no run is given (default replay)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="process pool or Ray")
@@ -446,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")
         df = evaluate_runs(args.run_dirs, args.out, cfg)
-        from pdrl.experiments.tables import write_results
+        from pdrl.experiments.results import write_results
 
         paths = write_results(df, args.out, run_dirs=args.run_dirs if not args.no_figures else None,
                               figures=not args.no_figures)

@@ -4,7 +4,7 @@ Every cell is trained by ``pdrl.experiments.train`` in a worker process of its o
 spawn pool by default, or one Ray task per cell with ``--backend ray``), then all
 runs and the rule-based policies are evaluated on the same test episodes
 (``pdrl.experiments.evaluate``, same backend) and the tables and figures are written
-(``pdrl.experiments.tables``). A cell's result depends only on its seed and config, never on
+(``pdrl.experiments.results``). A cell's result depends only on its seed and config, never on
 the backend or on which worker ran it.
 
 With a Ray cluster (``--address``) the run directories and the scenarios must be
@@ -14,6 +14,7 @@ on a filesystem every node sees, and the project importable on every node.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import sys
@@ -25,19 +26,145 @@ from typing import Any
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
-from pdrl.experiments import runs as ad
-from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
+from pdrl.agents import AgentConfig, canonical_variant, variant_names
+from pdrl.agents.callbacks import find_checkpoint
+from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, check_modes
+from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
 from pdrl.experiments.executors import BACKENDS, WorkerPool
-from pdrl.experiments.tables import STATES, VARIANTS, write_results
+from pdrl.experiments.results import write_results
+from pdrl.experiments.runs import flatten_config
+from pdrl.experiments.train import TrainConfig, TrainError, config_from_json, train
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """One cell of a sweep: what ``pdrl.experiments.train`` is asked to train."""
+
+    variant: str
+    state: str
+    seed: int
+    traffic: str = "replay"
+    timesteps: int | None = None
+    episodes: int | None = None
+    runs_dir: str = "runs"
+    scenario: str | None = None
+    """Scenario config name or TOML path; None: the trainer's default."""
+    extra: tuple[tuple[str, Any], ...] = ()
+    """Further config fields for the trainer (sorted (name, value) pairs)."""
+
+
+def train_spec(spec: TrainSpec, reuse: bool = True) -> str:
+    """Train one cell in this process and return its run directory.
+
+    ``reuse``: a finished run of the same cell in ``spec.runs_dir`` is returned as it is, and an
+    unfinished one with a checkpoint is resumed, so a killed sweep continues where it stopped."""
+    import torch
+
+    torch.set_num_threads(1)
+    if reuse:
+        done, unfinished = existing_runs(spec)
+        if done:
+            return str(done[-1])
+        if unfinished:
+            resumed = _resume(unfinished[-1])
+            if resumed is not None:
+                return str(resumed)
+    return str(train_new(spec))
+
+
+def train_new(spec: TrainSpec) -> Path:
+    """``pdrl.experiments.train.train`` on the TrainConfig of ``spec``; ``spec.extra`` sets TrainConfig
+    fields, or AgentConfig fields (by name, or as ``agent.NAME``)."""
+    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    agent_fields = {f.name for f in dataclasses.fields(AgentConfig)}
+    top: dict[str, Any] = {}
+    agent: dict[str, Any] = {"variant": spec.variant}
+    for key, value in spec.extra:
+        name = key.removeprefix("agent.")
+        if key.startswith("agent.") or (name in agent_fields and name not in train_fields):
+            if name not in agent_fields:
+                raise ValueError(f"sweep: unknown agent field {name!r}; known: {sorted(agent_fields)}")
+            agent[name] = value
+        elif key in train_fields:
+            top[key] = json.dumps(value) if key == "env_kwargs" and not isinstance(value, str) else value
+        else:
+            raise ValueError(f"sweep: unknown training field {key!r}; known: {sorted(train_fields | agent_fields)}")
+    cfg = TrainConfig(state=spec.state, traffic=spec.traffic, seed=spec.seed, episodes=spec.episodes,
+                      timesteps=spec.timesteps, runs_dir=spec.runs_dir, progress=False,
+                      agent=AgentConfig(**agent), **top)
+    if spec.scenario is not None:
+        cfg = dataclasses.replace(cfg, scenario=spec.scenario)
+    cfg = cfg.with_budget()
+    try:
+        return train(cfg)
+    except TrainError as exc:
+        raise RuntimeError(f"pdrl train ({spec.variant}, {spec.state}, seed {spec.seed}): {exc}") from None
+
+
+def existing_runs(spec: TrainSpec) -> tuple[list[Path], list[Path]]:
+    """(finished, unfinished) run directories of ``spec``'s cell under ``spec.runs_dir``, oldest
+    first: same variant, state, seed, traffic, budget and extra fields in config.json. Finished
+    means ``final_model.zip`` exists."""
+    root = Path(spec.runs_dir)
+    if not root.is_dir():
+        return [], []
+    done, unfinished = [], []
+    for d in sorted(root.glob(f"*__*__{spec.state}__s{spec.seed}__*")):
+        if d.is_dir() and (d / "config.json").exists() and _same_cell(d, spec):
+            (done if (d / "final_model.zip").exists() else unfinished).append(d)
+    return done, unfinished
+
+
+def _same_cell(run_dir: Path, spec: TrainSpec) -> bool:
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    flat = flatten_config(cfg)
+    if canonical_variant(str(flat.get("variant", ""))) != canonical_variant(spec.variant):
+        return False
+    if (flat.get("state"), flat.get("seed"), flat.get("traffic", "replay")) != (spec.state, spec.seed, spec.traffic):
+        return False
+    if spec.timesteps is not None or spec.episodes is not None:
+        if (flat.get("timesteps"), flat.get("episodes")) != (spec.timesteps, spec.episodes):
+            return False
+    if spec.scenario is not None and flat.get("scenario") != spec.scenario:
+        return False
+    for key, value in spec.extra:
+        name = key.removeprefix("agent.")
+        if name in flat and _norm(flat[name]) != _norm(value):
+            return False
+    return True
+
+
+def _norm(value: Any) -> Any:
+    if isinstance(value, str):
+        try:
+            return json.loads(value) if value else value
+        except json.JSONDecodeError:
+            return value
+    return value
+
+
+def _resume(run_dir: Path) -> Path | None:
+    """``pdrl train --resume run_dir`` when the run has a complete checkpoint; None otherwise."""
+    if find_checkpoint(run_dir) is None:
+        return None
+    cfg = config_from_json(run_dir / "config.json")
+    return train(cfg, resume_dir=run_dir)
+
+
+
+
 
 
 @dataclass(frozen=True)
 class SweepConfig:
     """The grid and its budget."""
 
-    variants: tuple[str, ...] = tuple(VARIANTS)
+    variants: tuple[str, ...] = tuple(variant_names())
     """DQN variants (``pdrl train --variant``)."""
-    states: tuple[str, ...] = tuple(STATES)
+    states: tuple[str, ...] = STATE_MODES
     """State modes: base, ground_truth, predicted."""
     seeds: tuple[int, ...] = (1, 2, 3)
     """Training seeds per (variant, state)."""
@@ -51,8 +178,6 @@ class SweepConfig:
     """Where the run directories go."""
     scenario: str | None = None
     """Scenario config (name or TOML path) to train on; None: the trainer's default (synthetic)."""
-    trainer: str | None = None
-    """``module:function`` that trains one TrainSpec; None: ``pdrl.experiments.train.train_from_spec``."""
     train_extra: tuple[tuple[str, Any], ...] = field(default=())
     """Further trainer config fields, (name, value) pairs."""
     predictor_checkpoint: str | None = None
@@ -65,13 +190,8 @@ class SweepConfig:
         for name in ("variants", "states", "seeds"):
             if not getattr(self, name):
                 raise ValueError(f"sweep: {name} must not be empty")
-        bad = [s for s in self.states if s not in STATES]
-        if bad:
-            raise ValueError(f"sweep: unknown state mode(s) {bad}; known: {', '.join(STATES)}")
-        if self.traffic not in ("replay", "reactive"):
-            raise ValueError(f"sweep: traffic must be replay or reactive, got {self.traffic!r}")
-        if self.traffic == "reactive" and "ground_truth" in self.states:
-            raise ValueError("sweep: ground_truth state needs replay traffic (labels come from the recording)")
+        for state in self.states:
+            check_modes(state, self.traffic, owner="sweep")
         if self.timesteps is not None and self.episodes is not None:
             raise ValueError("sweep: give timesteps or episodes, not both")
         for name in ("timesteps", "episodes"):
@@ -79,9 +199,9 @@ class SweepConfig:
             if v is not None and v < 1:
                 raise ValueError(f"sweep: {name} must be >= 1, got {v}")
 
-    def cells(self) -> list[ad.TrainSpec]:
+    def cells(self) -> list[TrainSpec]:
         """The grid, in a fixed order (variant, state, seed)."""
-        return [ad.TrainSpec(variant=v, state=s, seed=k, traffic=self.traffic, timesteps=self.timesteps,
+        return [TrainSpec(variant=v, state=s, seed=k, traffic=self.traffic, timesteps=self.timesteps,
                              episodes=self.episodes, runs_dir=self.runs_dir, scenario=self.scenario,
                              extra=self._extra(s))
                 for v, s, k in itertools.product(self.variants, self.states, self.seeds)]
@@ -100,13 +220,11 @@ class SweepConfig:
         return tuple(sorted(extra.items()))
 
 
-def train_cell(task: tuple[ad.TrainSpec, str | None, bool]) -> str:
+def train_cell(task: tuple[TrainSpec, bool]) -> str:
     """Worker entry point: train one cell (or reuse / resume its run), return its run directory."""
-    from pdrl.experiments.evaluate import release_env
-
-    spec, trainer, reuse = task
+    spec, reuse = task
     release_env()  # libsumo: one simulation per process
-    return ad.train(spec, trainer, reuse=reuse)
+    return train_spec(spec, reuse=reuse)
 
 
 def run_sweep(cfg: SweepConfig, out_dir: str | Path, eval_cfg: EvalConfig | None = None, *,
@@ -120,15 +238,14 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, eval_cfg: EvalConfig | None
     name -> written file)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if cfg.trainer is None:  # pdrl train; another trainer may not need a checkpoint
-        cfg.check_runnable()
+    cfg.check_runnable()
     cells = cfg.cells()
     eval_cfg = replace(eval_cfg or EvalConfig(), backend=backend, workers=workers, address=address,
                        progress=progress)
     own = pool is None
     pool = pool or WorkerPool(backend, workers, address, progress)
     try:
-        run_dirs = pool.map(train_cell, [(c, cfg.trainer, cfg.reuse) for c in cells], desc="train")
+        run_dirs = pool.map(train_cell, [(c, cfg.reuse) for c in cells], desc="train")
         df = evaluate_runs(run_dirs, out_dir, eval_cfg, pool=pool)
     finally:
         if own:
@@ -169,13 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "and the rule-based policies on the same test episodes, and write Table II, the "
                     "summary tables and the figures. Runs on a local process pool, or on Ray.",
     )
-    p.add_argument("--variants", type=_csv, default=tuple(VARIANTS),
-                   help=f"comma-separated DQN variants (default {','.join(VARIANTS)})")
-    p.add_argument("--states", type=_csv, default=tuple(STATES),
-                   help=f"comma-separated state modes (default {','.join(STATES)})")
+    p.add_argument("--variants", type=_csv, default=tuple(variant_names()),
+                   help=f"comma-separated DQN variants (default {','.join(variant_names())})")
+    p.add_argument("--states", type=_csv, default=STATE_MODES,
+                   help=f"comma-separated state modes (default {','.join(STATE_MODES)})")
     p.add_argument("--seeds", type=lambda t: _csv(t, int), default=(1, 2, 3),
                    help="comma-separated training seeds (default 1,2,3)")
-    p.add_argument("--traffic", choices=("replay", "reactive"), default="replay", help="traffic mode")
+    p.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay", help="traffic mode")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--timesteps", type=int, default=None, help="training env steps per run")
     budget.add_argument("--episodes", type=int, default=None, help="training episodes per run")
@@ -190,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="results folder (default results/)")
     p.add_argument("--eval-episodes", type=int, default=100, help="test episodes per run (default 100)")
     p.add_argument("--eval-seed", type=int, default=0, help="seed of the test episode list (default 0)")
-    p.add_argument("--rule-based", default=",".join(ad.RULE_POLICIES),
+    p.add_argument("--rule-based", default=",".join(RULE_POLICIES),
                    help="rule-based policies evaluated beside the runs, comma-separated, '' for none")
     p.add_argument("--scenario", default=None,
                    help="scenario config name or TOML path, for training and evaluation (default synthetic)")

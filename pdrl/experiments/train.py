@@ -31,6 +31,7 @@ from typing import Any, Literal
 
 from pdrl.agents.config import AgentConfig, variant_names
 from pdrl.agents.config_cli import add_dataclass_arguments, build_dataclass, from_dict, to_dict
+from pdrl.envs.config import StateMode, TrafficMode, check_modes
 
 PDRL_ENV_PREFIX = "pdrl/"
 DEFAULT_EPISODES = 7_000  # the paper's budget to convergence
@@ -46,9 +47,9 @@ class TrainConfig:
 
     env_id: str = "pdrl/Highway-v0"
     """Gymnasium env id. Any registered env works (e.g. CartPole-v1); the pdrl options below apply to pdrl/ envs."""
-    state: Literal["base", "ground_truth", "predicted"] = "base"
+    state: StateMode = StateMode.BASE
     """State given to the agent: base (positions, speeds), ground_truth (+ true lane-change intention and TTLC, replay traffic only) or predicted (+ the predictor's intention and TTLC)."""
-    traffic: Literal["replay", "reactive"] = "replay"
+    traffic: TrafficMode = TrafficMode.REPLAY
     """Other vehicles: replay (follow the recording exactly, cannot react to the ego) or reactive (SUMO drives them from the recorded starts)."""
     predictor_checkpoint: str | None = None
     """Trained lane-change intention / TTLC predictor for --state predicted (default: the env's)."""
@@ -85,6 +86,13 @@ class TrainConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     """The agent: variant and hyperparameters."""
 
+    def __post_init__(self) -> None:
+        for name, enum in (("state", StateMode), ("traffic", TrafficMode)):
+            try:
+                object.__setattr__(self, name, enum(getattr(self, name)))
+            except ValueError:
+                raise TrainError(f"--{name} {getattr(self, name)!r}: expected one of {', '.join(enum)}") from None
+
     @property
     def is_pdrl_env(self) -> bool:
         return self.env_id.startswith(PDRL_ENV_PREFIX)
@@ -114,18 +122,16 @@ class TrainConfig:
             raise TrainError(str(exc)) from None
         if self.is_pdrl_env:
             if self.predictor_checkpoint is not None:
-                if self.state != "predicted":
+                if not StateMode(self.state).needs_checkpoint:
                     raise TrainError("--predictor-checkpoint only applies to --state predicted")
                 if not Path(self.predictor_checkpoint).exists():
                     raise TrainError(f"--predictor-checkpoint {self.predictor_checkpoint}: no such file")
             if self.decision_period is not None and self.decision_period <= 0:
                 raise TrainError(f"--decision-period must be > 0 s, got {self.decision_period}")
-            if self.state == "ground_truth" and self.traffic == "reactive":
-                raise TrainError(
-                    "--state ground_truth needs the recorded future of every vehicle, which only replay "
-                    "traffic has (reactive vehicles deviate from the recording); use --traffic replay, "
-                    "or --state base / predicted with reactive traffic"
-                )
+            try:
+                check_modes(self.state, self.traffic, owner="pdrl train")
+            except ValueError as exc:
+                raise TrainError(str(exc)) from None
             self.check_env_options()
             scenario_dir = self.scenario_dir()
             if not scenario_dir.is_dir():

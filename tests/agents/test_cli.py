@@ -168,7 +168,7 @@ def test_unknown_variant(capsys):
 
 def test_ground_truth_needs_replay_traffic(capsys):
     rc, err = run_main(capsys, "--state", "ground_truth", "--traffic", "reactive")
-    assert rc == 2 and "ground_truth" in err and "--traffic replay" in err
+    assert rc == 2 and "ground_truth" in err and "use traffic replay" in err
 
 
 def test_missing_scenario_directory(tmp_path, capsys):

@@ -78,7 +78,7 @@ def _non_slot(env, name):
     ({"reward_collision": float("nan")}, "reward_collision"),
     ({"split": "dev"}, "split"),
     ({"recordings": [0]}, "recordings"),
-    ({"traffic": "reactive", "state": "ground_truth"}, "needs traffic='replay'"),
+    ({"traffic": "reactive", "state": "ground_truth"}, "needs traffic 'replay'"),
 ])
 def test_bad_config_rejected(kwargs, match):
     with pytest.raises(ValueError, match=match):

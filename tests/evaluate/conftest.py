@@ -1,4 +1,5 @@
-"""Shared fixtures: toy scenarios, toy runs trained for real (SB3 DQN), one evaluation of them."""
+"""Shared fixtures: a small real scenario set, real runs trained by `pdrl train` (libsumo env, SB3
+DQN) for a few hundred decisions, one evaluation of them on real worker processes."""
 
 from __future__ import annotations
 
@@ -6,37 +7,71 @@ import pytest
 
 from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
 from pdrl.experiments.executors import WorkerPool
-from pdrl.experiments.runs import TrainSpec
-from pdrl.experiments.tables import write_results
-from tests.evaluate import toy
+from pdrl.experiments.results import write_results
+from pdrl.experiments.sweep import TrainSpec, train_spec
+from pdrl.predictor.checkpoint import save_checkpoint
+from pdrl.predictor.model import AttentionCNN
+from pdrl.predictor.train import PredictorTrainConfig
+from tests.env import scenes
 
 EPISODES = 12
 TIMESTEPS = 200
 RUN_CELLS = [("dqn", "base", 1), ("dqn", "base", 2), ("dqn", "ground_truth", 1), ("noisy", "predicted", 1)]
+RULES = ("idm", "mobil", "random")
+TRAIN_EXTRA = (("checkpoint_every", 0), ("eval_every", 0), ("learning_starts", 100))
 
 
-def toy_spec(variant, state, seed, runs_dir, scenario_dir) -> TrainSpec:
+def write_scenarios(root):
+    """Four recordings of crafted traffic (both directions of recording 3 carry the test split);
+    a scenario config naming them, with splits train [1], validation [2], test [3, 4]."""
+    root.mkdir(parents=True, exist_ok=True)
+    for rec in (1, 2, 3, 4):
+        for direction in (1, 2):
+            scenes.write_scene(root, scenes.traffic(seed=10 * rec + direction, minutes=1.0, headway=1.5),
+                               recording=rec, direction=direction, stretch=(0.0, 420.0))
+    toml = root / "evaluate.toml"
+    toml.write_text(
+        f'[dataset]\nname = "evaluate"\nhighd_dir = "{root}"\nscenario_dir = "{root}"\n'
+        "[splits.drl]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
+        "[splits.predictor]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
+    )
+    return toml
+
+
+def spec_for(variant, state, seed, runs_dir, scenario, checkpoint=None) -> TrainSpec:
+    extra = TRAIN_EXTRA + ((("predictor_checkpoint", str(checkpoint)),) if state == "predicted" else ())
     return TrainSpec(variant=variant, state=state, seed=seed, timesteps=TIMESTEPS, runs_dir=str(runs_dir),
-                     extra=(("scenario_dir", str(scenario_dir)),))
+                     scenario=str(scenario), extra=tuple(sorted(extra)))
 
 
-def toy_eval_config(scenario_dir, **kw) -> EvalConfig:
-    """Test split = recording 1 of the toy scenarios (two directions, 16 ego slots)."""
-    base = dict(episodes=EPISODES, seed=0, recordings=(1,), workers=2, rule_env_id=toy.ENV_ID,
-                rule_env_kwargs=(("scenario_dir", str(scenario_dir)),), progress=False)
+def eval_config(scenario, **kw) -> EvalConfig:
+    """Test split = recording 3 of the scenarios (two directions)."""
+    base = dict(episodes=EPISODES, seed=0, scenario=str(scenario), recordings=(3,), workers=2,
+                rule_based=RULES, rule_env_kwargs=(("scenario", str(scenario)), ("traffic", "replay")),
+                progress=False)
     base.update(kw)
     return EvalConfig(**base)
 
 
 @pytest.fixture(scope="session")
-def scenario_dir(tmp_path_factory):
-    return toy.make_scenarios(tmp_path_factory.mktemp("scenarios"), recordings=(1, 2))
+def scenario(tmp_path_factory):
+    """The scenario config (TOML path) of the evaluation tests."""
+    return write_scenarios(tmp_path_factory.mktemp("scenarios"))
 
 
 @pytest.fixture(scope="session")
-def toy_runs(tmp_path_factory, scenario_dir):
+def checkpoint(tmp_path_factory):
+    """An untrained predictor checkpoint: the predicted state runs on real (if uninformed) output."""
+    tc = PredictorTrainConfig()
+    path = tmp_path_factory.mktemp("predictor") / "untrained.pt"
+    save_checkpoint(path, AttentionCNN(tc.model_config()), tc, {"epoch": 0})
+    return path
+
+
+@pytest.fixture(scope="session")
+def trained_runs(tmp_path_factory, scenario, checkpoint):
     runs = tmp_path_factory.mktemp("runs")
-    return [toy.train(toy_spec(v, s, k, runs, scenario_dir)) for v, s, k in RUN_CELLS]
+    return [train_spec(spec_for(v, s, k, runs, scenario, checkpoint)) for v, s, k in RUN_CELLS]
 
 
 @pytest.fixture(scope="session")
@@ -47,9 +82,9 @@ def process_pool():
 
 
 @pytest.fixture(scope="session")
-def evaluated(tmp_path_factory, toy_runs, scenario_dir, process_pool):
-    """(out_dir, per-episode table, written paths) of one evaluation of the toy runs, on 2 workers."""
+def evaluated(tmp_path_factory, trained_runs, scenario, process_pool):
+    """(out_dir, per-episode table, written paths) of one evaluation of the runs, on 2 workers."""
     out = tmp_path_factory.mktemp("results")
-    df = evaluate_runs(toy_runs, out, toy_eval_config(scenario_dir), pool=process_pool)
-    paths = write_results(df, out, run_dirs=toy_runs)
+    df = evaluate_runs(trained_runs, out, eval_config(scenario), pool=process_pool)
+    paths = write_results(df, out, run_dirs=trained_runs)
     return out, df, paths

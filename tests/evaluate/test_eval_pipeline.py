@@ -1,4 +1,4 @@
-"""Evaluation of tiny trained runs (real SB3 DQN, real worker processes) end to end."""
+"""Evaluation of tiny trained runs (real env, real SB3 DQN, real worker processes) end to end."""
 
 from __future__ import annotations
 
@@ -6,10 +6,8 @@ import pandas as pd
 import pytest
 
 from pdrl.experiments import evaluate
-from pdrl.experiments import runs as ad
-from pdrl.experiments.evaluate import EPISODE_COLUMNS
-from tests.evaluate import toy
-from tests.evaluate.conftest import EPISODES, RUN_CELLS
+from pdrl.experiments.episodes import EPISODE_COLUMNS, read_episodes
+from tests.evaluate.conftest import EPISODES, RULES, RUN_CELLS
 
 TABLE_FILES = ("episodes.csv", "episode_list.csv", "runs.csv", "methods.csv", "methods.md", "table2.csv",
                "table2.md", "evaluation.json", "collisions.png", "loss_base.png", "score_predicted.png")
@@ -19,19 +17,20 @@ def test_per_episode_file(evaluated):
     out, df, paths = evaluated
     csv = pd.read_csv(out / "episodes.csv", keep_default_na=False)
     assert list(csv.columns) == EPISODE_COLUMNS
-    pd.testing.assert_frame_equal(evaluate.read_episodes(out / "episodes.parquet"), df)
-    pd.testing.assert_frame_equal(evaluate.read_episodes(out / "episodes.csv"), df)
-    # every run and both rule-based policies, each on the same EPISODES test episodes
+    pd.testing.assert_frame_equal(read_episodes(out / "episodes.parquet"), df)
+    pd.testing.assert_frame_equal(read_episodes(out / "episodes.csv"), df)
+    # every run and every rule-based policy, each on the same EPISODES test episodes
     assert df.groupby(["method", "seed"]).size().to_dict() == {
-        **{(f"{v}/{s}", k): EPISODES for v, s, k in RUN_CELLS}, ("idm", 0): EPISODES, ("mobil", 0): EPISODES}
+        **{(f"{v}/{s}", k): EPISODES for v, s, k in RUN_CELLS}, **{(r, 0): EPISODES for r in RULES}}
     tests = df.groupby(["method", "seed"])[["scenario", "ego_id", "episode_seed"]].apply(
         lambda g: tuple(map(tuple, g.to_numpy())))
     assert tests.nunique() == 1
-    assert set(df["recording"]) == {1}
+    assert set(df["recording"]) == {3}
     assert set(df["result"]) <= {"success", "collision", "timeout"}
     assert (df.loc[df.collision, "fault"].isin(["ego", "other"])).all()
     assert (df.loc[~df.collision, "fault"] == "").all()
-    assert df["collision"].any() and (~df["collision"]).any()  # the toy is neither trivial nor hopeless
+    assert (~df["collision"]).any() and (df["result"] == "success").any()
+    assert df.loc[df.method == "random", "lane_changes"].sum() > 0
 
 
 def test_table2_agrees_with_the_file(evaluated):
@@ -61,7 +60,7 @@ def test_table2_agrees_with_the_file(evaluated):
 def test_methods_table_and_figures(evaluated):
     out, df, paths = evaluated
     meth = pd.read_csv(paths["methods_csv"])
-    assert list(meth["method"]) == ["dqn/base", "dqn/ground_truth", "noisy/predicted", "idm", "mobil"]
+    assert list(meth["method"]) == ["dqn/base", "dqn/ground_truth", "noisy/predicted", *RULES]
     idm = meth[meth.method == "idm"].iloc[0]
     rows = df[df.method == "idm"]
     assert idm["collisions_per_100"] == pytest.approx(100 * rows.collision.mean())
@@ -71,31 +70,19 @@ def test_methods_table_and_figures(evaluated):
         assert paths[name].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
 
 
-def test_same_seed_same_files_via_cli(evaluated, toy_runs, scenario_dir, tmp_path, monkeypatch):
+def test_same_seed_same_files_via_cli(evaluated, trained_runs, scenario, tmp_path):
     out, _, _ = evaluated
     # the CLI with one worker instead of two: worker count and chunking must not change a byte
-    monkeypatch.setattr(evaluate.EvalConfig, "__init__", _with_toy_rule_env(scenario_dir))
-    rc = evaluate.main([*toy_runs, "--episodes", str(EPISODES), "--seed", "0", "--out", str(tmp_path),
-                        "--recordings", "1", "--workers", "1",
-                        "--no-progress"])
+    rc = evaluate.main([*trained_runs, "--episodes", str(EPISODES), "--seed", "0", "--out", str(tmp_path),
+                        "--scenario", str(scenario), "--recordings", "3", "--workers", "1",
+                        "--rule-based", ",".join(RULES), "--no-progress"])
     assert rc == 0
     for name in TABLE_FILES:
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
 
 
-def _with_toy_rule_env(scenario_dir):
-    init = evaluate.EvalConfig.__init__
-
-    def patched(self, *a, **kw):
-        kw.setdefault("rule_env_id", toy.ENV_ID)
-        kw["rule_env_kwargs"] = (("scenario_dir", str(scenario_dir)),)
-        init(self, *a, **kw)
-
-    return patched
-
-
-def test_other_seed_other_episodes(scenario_dir):
-    slots = ad.ego_slots(toy.ENV_ID, {"scenario_dir": str(scenario_dir), "recordings": (1,)})
+def test_other_seed_other_episodes(scenario):
+    slots = evaluate.ego_slots("pdrl/Highway-v0", {"scenario": str(scenario), "recordings": (3,)})
     a = evaluate.episode_list(slots, EPISODES, seed=0)
     b = evaluate.episode_list(slots, EPISODES, seed=1)
     assert [(e.scenario, e.ego_id) for e in a] != [(e.scenario, e.ego_id) for e in b]

@@ -7,16 +7,11 @@ import math
 import pandas as pd
 import pytest
 
-from pdrl.experiments.evaluate import EPISODE_COLUMNS, episodes_frame, read_episodes, write_episodes
+from pdrl.agents import canonical_variant
+from pdrl.experiments.episodes import EPISODE_COLUMNS, episodes_frame, read_episodes, write_episodes
+from pdrl.experiments.results import write_results
 from pdrl.experiments.stats import t_interval, wilson_interval
-from pdrl.experiments.tables import (
-    canonical_variant,
-    method_metrics,
-    run_metrics,
-    table2,
-    table2_markdown,
-    write_results,
-)
+from pdrl.experiments.tables import method_metrics, run_metrics, table2, table2_markdown
 
 
 def _episodes(method_specs):
@@ -128,7 +123,7 @@ def test_read_episodes_errors(tmp_path):
 
 
 def test_results_cli_rebuilds_tables_from_the_file(tmp_path, capsys):
-    from pdrl.experiments import tables as results
+    from pdrl.experiments import results
 
     write_episodes(_episodes(SPECS), tmp_path)
     assert results.main([str(tmp_path), "--no-figures"]) == 0

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from pdrl.experiments import runs as ad
+from pdrl.experiments.episodes import outcome
 
 
 def _run(tmp_path, name="Highway-v0__dqn__base__s3__20260101-120000", models=("best_model.zip", "final_model.zip"),
@@ -53,9 +54,9 @@ def test_read_run_variant_label_and_fallbacks(tmp_path):
 
 
 def test_outcome_from_final_info():
-    col = ad.outcome({"collision": True, "at_fault": False, "cause": "rear_end", "distance": 120.0, "time": 4.0,
+    col = outcome({"collision": True, "at_fault": False, "cause": "rear_end", "distance": 120.0, "time": 4.0,
                       "mean_speed": 30.0, "lane_changes": 1}, terminated=True, truncated=False)
     assert (col["result"], col["fault"], col["cause"], col["duration_s"]) == ("collision", "other", "rear_end", 4.0)
-    assert ad.outcome({"collision": True, "at_fault": None}, True, False)["fault"] == "unknown"
-    assert ad.outcome({"collision": False}, True, False)["result"] == "success"
-    assert ad.outcome({"collision": False}, False, True)["result"] == "timeout"
+    assert outcome({"collision": True, "at_fault": None}, True, False)["fault"] == "unknown"
+    assert outcome({"collision": False}, True, False)["result"] == "success"
+    assert outcome({"collision": False}, False, True)["result"] == "timeout"

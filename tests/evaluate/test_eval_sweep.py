@@ -10,19 +10,19 @@ import pandas as pd
 import pytest
 
 from pdrl.experiments import sweep
-from pdrl.experiments.sweep import SweepConfig, run_sweep
-from tests.evaluate.conftest import TIMESTEPS, toy_eval_config
+from pdrl.experiments.sweep import SweepConfig, existing_runs, run_sweep
+from tests.evaluate.conftest import TIMESTEPS, TRAIN_EXTRA, eval_config
 
 CELLS = dict(variants=("dqn",), states=("base", "ground_truth"), seeds=(1,))
 
 
-def _config(tmp_path, scenario_dir, **kw):
+def _config(tmp_path, scenario, **kw):
     return SweepConfig(**{**CELLS, **kw}, timesteps=TIMESTEPS, runs_dir=str(tmp_path / "runs"),
-                       trainer="tests.evaluate.toy:train", train_extra=(("scenario_dir", str(scenario_dir)),))
+                       scenario=str(scenario), train_extra=TRAIN_EXTRA)
 
 
-def _sweep(tmp_path, scenario_dir, backend, workers, pool=None, out="out"):
-    return run_sweep(_config(tmp_path, scenario_dir), tmp_path / out, toy_eval_config(scenario_dir),
+def _sweep(tmp_path, scenario, backend, workers, pool=None, out="out"):
+    return run_sweep(_config(tmp_path, scenario), tmp_path / out, eval_config(scenario),
                      backend=backend, workers=workers, progress=False, pool=pool)
 
 
@@ -33,29 +33,27 @@ def _same_numbers(sweep_df: pd.DataFrame, reference: pd.DataFrame) -> None:
     pd.testing.assert_frame_equal(sweep_df.drop(columns="run").reset_index(drop=True), ref)
 
 
-def test_sweep_on_process_pool_matches_in_process_training(tmp_path, scenario_dir, evaluated, process_pool):
+def test_sweep_on_process_pool_matches_in_process_training(tmp_path, scenario, evaluated, process_pool):
     """Runs trained in worker processes give exactly the numbers of the same runs trained here
     (on the warm workers that already evaluated: training there must close their envs first)."""
-    run_dirs, df, paths = _sweep(tmp_path, scenario_dir, "process", 2, pool=process_pool)
+    run_dirs, df, paths = _sweep(tmp_path, scenario, "process", 2, pool=process_pool)
     assert [p.rsplit("/", 1)[-1].split("__")[1:3] for p in run_dirs] == [["dqn", "base"], ["dqn", "ground_truth"]]
-    assert set(df["method"]) == {"dqn/base", "dqn/ground_truth", "idm", "mobil"}
+    assert set(df["method"]) == {"dqn/base", "dqn/ground_truth", "idm", "mobil", "random"}
     _same_numbers(df, evaluated[1])
     assert paths["table2_md"].exists() and paths["sweep_json"].exists()
     # a second sweep over the same runs_dir keeps the finished runs instead of training them again
     stamps = [Path(d, "final_model.zip").stat().st_mtime_ns for d in run_dirs]
-    again, df2, _ = _sweep(tmp_path, scenario_dir, "process", 2, pool=process_pool, out="out2")
+    again, df2, _ = _sweep(tmp_path, scenario, "process", 2, pool=process_pool, out="out2")
     assert again == run_dirs
     assert [Path(d, "final_model.zip").stat().st_mtime_ns for d in again] == stamps
     pd.testing.assert_frame_equal(df2, df)
 
 
-def test_existing_runs_match_the_whole_cell(tmp_path, scenario_dir, toy_runs):
-    from pdrl.experiments.runs import existing_runs
-
-    cells = {(c.variant, c.state, c.seed): c for c in _config(tmp_path, scenario_dir).cells()}
-    spec = replace(cells[("dqn", "base", 1)], runs_dir=str(Path(toy_runs[0]).parent))
+def test_existing_runs_match_the_whole_cell(tmp_path, scenario, trained_runs):
+    cells = {(c.variant, c.state, c.seed): c for c in _config(tmp_path, scenario).cells()}
+    spec = replace(cells[("dqn", "base", 1)], runs_dir=str(Path(trained_runs[0]).parent))
     done, unfinished = existing_runs(spec)
-    assert [str(d) for d in done] == [toy_runs[0]] and unfinished == []
+    assert [str(d) for d in done] == [trained_runs[0]] and unfinished == []
     assert existing_runs(replace(spec, timesteps=TIMESTEPS + 1)) == ([], [])  # other budget: not this cell
     assert existing_runs(replace(spec, variant="double")) == ([], [])
     assert existing_runs(replace(spec, seed=7)) == ([], [])
@@ -63,8 +61,8 @@ def test_existing_runs_match_the_whole_cell(tmp_path, scenario_dir, toy_runs):
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                     reason="Ray is an optional extra (pip install 'pdrl[ray]'); not installed here")
-def test_sweep_on_local_ray_gives_the_process_pool_numbers(tmp_path, scenario_dir, evaluated):
-    run_dirs, df, paths = _sweep(tmp_path, scenario_dir, "ray", 1)
+def test_sweep_on_local_ray_gives_the_process_pool_numbers(tmp_path, scenario, evaluated):
+    run_dirs, df, paths = _sweep(tmp_path, scenario, "ray", 1)
     _same_numbers(df, evaluated[1])
     ref = evaluated[0]
     # the Table II cells the sweep has are the reference's, to the byte
@@ -78,9 +76,9 @@ def test_sweep_config_validation():
     assert len(SweepConfig().cells()) == 5 * 3 * 3
     cells = SweepConfig(variants=("dqn", "noisy"), states=("base",), seeds=(1, 2), timesteps=10).cells()
     assert [(c.variant, c.seed) for c in cells] == [("dqn", 1), ("dqn", 2), ("noisy", 1), ("noisy", 2)]
-    with pytest.raises(ValueError, match="unknown state"):
+    with pytest.raises(ValueError, match="unknown StateMode"):
         SweepConfig(states=("oracle",))
-    with pytest.raises(ValueError, match="needs replay traffic"):
+    with pytest.raises(ValueError, match="needs traffic 'replay'"):
         SweepConfig(traffic="reactive", states=("ground_truth",))
     with pytest.raises(ValueError, match="not both"):
         SweepConfig(timesteps=10, episodes=10)
@@ -94,6 +92,6 @@ def test_sweep_cli(capsys):
     assert exc.value.code == 0
     assert "--backend" in capsys.readouterr().out
     assert sweep.main(["--states", "oracle"]) == 2
-    assert "unknown state mode" in capsys.readouterr().err
+    assert "unknown StateMode 'oracle'" in capsys.readouterr().err
     assert sweep.main(["--address", "127.0.0.1:6379"]) == 2
     assert "--address needs --backend ray" in capsys.readouterr().err

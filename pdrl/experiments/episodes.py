@@ -1,0 +1,141 @@
+"""The per-episode record: one row per (method, test episode), the file every table and figure is
+computed from (``episodes.csv`` / ``episodes.parquet``, docs/evaluation.md).
+
+A new evaluation metric is a :class:`Column` here (with the line of :func:`outcome` that fills it
+from the env's final ``info``) and its aggregate in :mod:`pdrl.experiments.tables`; nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from highd2sumo.atomic import atomic_file, atomic_path
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str
+    dtype: str
+    """pandas dtype: "str", "int64", "float64" or "bool"."""
+    doc: str
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("method", "str", "table label: variant/state for runs, the rule's name for rule-based policies"),
+    Column("kind", "str", '"agent" or "rule"'),
+    Column("variant", "str", "DQN variant, or the rule's name"),
+    Column("state", "str", "state mode: base, ground_truth, predicted"),
+    Column("traffic", "str", "traffic mode: replay, reactive"),
+    Column("seed", "int64", "training seed (0 for rule-based policies)"),
+    Column("run", "str", 'run directory name ("" for rule-based policies)'),
+    Column("episode", "int64", "position in the episode list (0-based)"),
+    Column("scenario", "str", "converted scenario NN-dD"),
+    Column("recording", "int64", "recording number"),
+    Column("ego_id", "int64", "HighD id of the recorded car the ego replaces"),
+    Column("episode_seed", "int64", "seed given to env.reset"),
+    Column("result", "str", "collision, success (reached the goal) or timeout"),
+    Column("collision", "bool", "the episode ended in a collision"),
+    Column("fault", "str", 'ego, other, unknown, or "" without a collision'),
+    Column("cause", "str", "the env's collision cause (rear_end, cut_in, ...)"),
+    Column("distance_m", "float64", "distance driven (m)"),
+    Column("duration_s", "float64", "simulated time (s)"),
+    Column("mean_speed_mps", "float64", "distance / duration (m/s)"),
+    Column("lane_changes", "int64", "lane changes the ego started"),
+    Column("return", "float64", "undiscounted sum of rewards"),
+    Column("decisions", "int64", "env steps (decisions) of the episode"),
+)
+EPISODE_COLUMNS = [c.name for c in COLUMNS]
+"""Columns of the per-episode file, in order."""
+_FLOATS = tuple(c.name for c in COLUMNS if c.dtype == "float64")
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One test: an ego slot of a recording, with the seed its reset gets."""
+
+    episode: int
+    """Position in the episode list (0-based)."""
+    scenario: str
+    """Converted scenario folder name, ``NN-dD``."""
+    recording: int
+    ego_id: int
+    """HighD id of the recorded car the ego replaces."""
+    seed: int
+    """Seed passed to ``env.reset``."""
+
+
+def outcome(info: Mapping[str, Any], terminated: bool, truncated: bool) -> dict[str, Any]:
+    """One episode's outcome columns from the env's final ``info``.
+
+    result: "collision", "success" (reached the end of the track) or "timeout"
+    (truncated: time limit or end of recording). fault: "ego", "other", "unknown"
+    (a collision without attribution) or "" (no collision)."""
+    collision = bool(info.get("collision", False))
+    if collision:
+        result = "collision"
+        at_fault = info.get("at_fault")
+        fault = "unknown" if at_fault is None else ("ego" if bool(at_fault) else "other")
+    else:
+        result = "success" if terminated and not truncated else "timeout"
+        fault = ""
+    return {
+        "result": result,
+        "collision": collision,
+        "fault": fault,
+        "cause": str(info.get("cause") or ""),
+        "distance_m": _num(info, "distance"),
+        "duration_s": _num(info, "time"),
+        "mean_speed_mps": _num(info, "mean_speed"),
+        "lane_changes": int(_num(info, "lane_changes", default=0.0)),
+    }
+
+
+def _num(info: Mapping[str, Any], key: str, default: float = math.nan) -> float:
+    value = info.get(key)
+    return default if value is None else float(value)
+
+
+def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """The per-episode table with its documented columns and types, in a canonical order."""
+    df = pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+    df = df.astype({c.name: c.dtype for c in COLUMNS if c.dtype != "str"})
+    for c in COLUMNS:
+        if c.dtype == "str":
+            df[c.name] = df[c.name].astype(str)
+    return df.sort_values(["kind", "method", "traffic", "seed", "run", "episode"], kind="stable") \
+             .reset_index(drop=True)
+
+
+def write_episodes(df: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
+    """``episodes.csv`` and ``episodes.parquet`` in ``out_dir`` (atomic writes)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"episodes_csv": out / "episodes.csv", "episodes_parquet": out / "episodes.parquet"}
+    with atomic_file(paths["episodes_csv"]) as fh:
+        df.to_csv(fh, index=False, lineterminator="\n")
+    with atomic_path(paths["episodes_parquet"]) as tmp:
+        df.to_parquet(tmp, index=False)
+    return paths
+
+
+def read_episodes(path: str | Path) -> pd.DataFrame:
+    """The per-episode table from ``episodes.parquet``/``.csv`` (or a folder holding one)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "episodes.parquet" if (p / "episodes.parquet").exists() else p / "episodes.csv"
+    if not p.exists():
+        raise FileNotFoundError(f"per-episode file {p} does not exist (run `pdrl evaluate` first)")
+    if p.suffix == ".parquet":
+        df = pd.read_parquet(p)
+    else:  # empty strings are meaningful in fault/cause; only the float columns have NaN
+        df = pd.read_csv(p, keep_default_na=False, na_values={c: ["", "NaN", "nan"] for c in _FLOATS})
+    missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"{p}: missing column(s) {missing}; expected {EPISODE_COLUMNS}")
+    return episodes_frame(df[EPISODE_COLUMNS].to_dict("records"))
