@@ -11,7 +11,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-SCENARIO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+import scenarios
+
 DEFAULT_CONFIG = "synthetic"
 
 
@@ -59,14 +60,13 @@ def _resolve(path: str, base: Path | None) -> Path:
 
 
 def load_config(name_or_path: str | Path = DEFAULT_CONFIG, *, base: Path | None = None) -> ScenarioConfig:
-    """Load ``scenarios/<name>.toml`` or a TOML path; relative data paths resolve against ``base``
+    """Load the shipped config ``<name>`` (``scenarios.config_path``) or a TOML path; relative data paths resolve against ``base``
     (default: ``$PDRL_ROOT`` when set, else the current folder, as for the env and the predictor)."""
     p = Path(name_or_path)
     if p.suffix != ".toml":
-        p = SCENARIO_CONFIG_DIR / f"{name_or_path}.toml"
-    if not p.exists():
-        known = sorted(q.stem for q in SCENARIO_CONFIG_DIR.glob("*.toml"))
-        raise FileNotFoundError(f"scenario config {p} not found; known configs: {known}")
+        p = scenarios.config_path(str(name_or_path))
+    elif not p.exists():
+        raise FileNotFoundError(f"scenario config {p} not found; known configs: {scenarios.names()}")
     with open(p, "rb") as fh:
         raw = tomllib.load(fh)
     try:
