@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -134,6 +135,7 @@ class TrainConfig:
                     "build it first: `make convert-highd` (synthetic default) or "
                     "`make convert-highd HIGHD_DIR=/path/to/highD`"
                 )
+            self.check_recordings(scenario_dir)
 
     def check_env_options(self) -> None:
         """Validate the env options here, where an error reads well (not in an env subprocess)."""
@@ -149,17 +151,62 @@ class TrainConfig:
             raise TrainError(f"env option: {exc}") from None
 
     def scenario_dir(self) -> Path:
-        """The converted scenario folder the env will read (an env_kwargs scenario_dir wins)."""
-        from highd2sumo.splits import load_config
+        """The converted scenario folder the env will read (an env_kwargs scenario_dir wins; a relative
+        one resolves against $PDRL_ROOT or the current folder, as in the env)."""
         from pdrl.paths import project_root
 
         override = self.extra_env_kwargs().get("scenario_dir")
         if override:
-            return Path(override)
+            return project_root() / override
+        return Path(self.scenario_config().scenario_dir)
+
+    def scenario_config(self) -> Any:
+        from highd2sumo.splits import load_config
+        from pdrl.paths import project_root
+
         try:
-            return Path(load_config(self.scenario, base=project_root()).scenario_dir)
+            return load_config(self.scenario, base=project_root())
         except (FileNotFoundError, ValueError) as exc:
             raise TrainError(str(exc)) from None
+
+    def check_recordings(self, scenario_dir: Path) -> None:
+        """Every split the run uses (train; validation unless --eval-every 0) has converted scenarios in
+        ``scenario_dir``; otherwise its env would fail in its worker. Says which recordings the folder
+        holds and how to pick others (a partial HighD copy misses whole splits)."""
+        from highd2sumo.errors import ScenarioError
+        from pdrl.sim.scenario import read_index
+
+        try:
+            have = sorted({e.recording for e in read_index(scenario_dir)})
+        except (FileNotFoundError, ScenarioError) as exc:
+            raise TrainError(str(exc)) from None
+        override = self.extra_env_kwargs().get("recordings")
+        notes = []
+        for split in ("train", "validation") if self.eval_every > 0 else ("train",):
+            if override is not None:
+                want, what, fix = tuple(override), "the recordings of --env-kwargs", "list recordings it has there"
+            else:
+                sc = self.scenario_config()
+                try:
+                    want = sc.split("drl", split)
+                except KeyError as exc:
+                    raise TrainError(exc.args[0]) from None
+                what = f"the {split} split of scenario config '{self.scenario}'"
+                fix = (f"pick recordings it has with --scenario MY.toml (a copy of {sc.source} whose [splits.drl] "
+                       f"{split} lists them)")
+                if split == "validation":
+                    fix += ", or train without validation: --eval-every 0"
+            missing = [r for r in want if r not in have]
+            if len(missing) == len(want):
+                raise TrainError(
+                    f"{what} is recordings {_ranges(want)}, none of which is in {scenario_dir} (it holds "
+                    f"recordings {_ranges(have) or 'none'}); {fix}"
+                )
+            if missing:
+                notes.append(f"pdrl train: note: {what} lists recordings {_ranges(missing)}, which {scenario_dir} "
+                             f"does not hold; using {_ranges([r for r in want if r in have])}")
+        for note in notes:  # after the checks, so that an error stays the only line
+            print(note, file=sys.stderr)
 
     def extra_env_kwargs(self) -> dict[str, Any]:
         if not self.env_kwargs:
@@ -185,27 +232,173 @@ class TrainConfig:
         return kw
 
 
+def _ranges(recordings: Any) -> str:
+    """``[1, 2, 3, 5, 7, 8]`` -> ``"1-3, 5, 7-8"``."""
+    runs: list[list[int]] = []
+    for r in sorted(set(recordings)):
+        if runs and r == runs[-1][-1] + 1:
+            runs[-1].append(r)
+        else:
+            runs.append([r])
+    return ", ".join(str(g[0]) if len(g) == 1 else f"{g[0]}-{g[-1]}" for g in runs)
+
+
 # --- environments ----------------------------------------------------------------------------------
-def env_factory(env_id: str, kwargs: dict[str, Any]) -> Callable[[], Any]:
-    """A picklable thunk that creates the env (in the subprocess, so libsumo starts there)."""
+# An env that fails inside its worker subprocess would otherwise kill the worker with a traceback and
+# leave the parent a bare ConnectionResetError / EOFError. The worker side (env_factory's thunk and
+# _ReportErrors) catches the exception at construction, reset and step, writes its message and traceback
+# to a report file and ends the worker quietly; the parent (EnvWorkers.failure) turns the broken pipe
+# into a TrainError carrying that message. In-process envs (DummyVecEnv) raise EnvFailure directly.
+
+
+class EnvFailure(TrainError):
+    """The env's own error, as one line (the traceback is kept in ``traceback``)."""
+
+    def __init__(self, message: str, traceback_text: str = "") -> None:
+        super().__init__(message)
+        self.traceback = traceback_text
+
+
+def env_message(exc: BaseException) -> str:
+    """The exception's own message on one line; the type is named unless it is a plain input error."""
+    if isinstance(exc, KeyError) and len(exc.args) == 1 and isinstance(exc.args[0], str):
+        text = exc.args[0]  # str(KeyError) would quote it
+    else:
+        text = str(exc)
+    text = " ".join(text.split()) or "(no message)"
+    if isinstance(exc, EnvFailure | ValueError | OSError | LookupError):
+        return text
+    return f"{type(exc).__name__}: {text}"
+
+
+def _fail(exc: BaseException, report: str | None, during: str) -> Any:
+    import traceback
+
+    failure = EnvFailure(env_message(exc), traceback.format_exc())
+    if report is None:  # in-process: the caller gets the one-line error
+        raise failure from exc
+    from highd2sumo.atomic import atomic_file
+
+    with atomic_file(Path(report)) as fh:
+        json.dump({"message": str(failure), "during": during, "traceback": failure.traceback}, fh)
+    raise SystemExit(1)  # multiprocessing ends the worker quietly on SystemExit (no traceback)
+
+
+@functools.cache
+def _report_errors_wrapper() -> type:
+    import gymnasium as gym
+
+    class ReportErrors(gym.Wrapper):
+        """Reports an exception from reset / step through ``_fail`` (worker: report file, in-process: EnvFailure)."""
+
+        def __init__(self, env: Any, report: str | None) -> None:
+            super().__init__(env)
+            self._report = report
+
+        def reset(self, **kwargs: Any) -> Any:
+            try:
+                return self.env.reset(**kwargs)
+            except Exception as exc:
+                return _fail(exc, self._report, "reset")
+
+        def step(self, action: Any) -> Any:
+            try:
+                return self.env.step(action)
+            except Exception as exc:
+                return _fail(exc, self._report, "step")
+
+    return ReportErrors
+
+
+def env_factory(env_id: str, kwargs: dict[str, Any], report: str | None = None) -> Callable[[], Any]:
+    """A picklable thunk that creates the env (in the subprocess, so libsumo starts there).
+
+    ``report``: a file for the env's error when it runs in a worker subprocess (None: in-process)."""
 
     def make() -> Any:
         import gymnasium as gym
         from stable_baselines3.common.monitor import Monitor
 
-        if env_id.startswith(PDRL_ENV_PREFIX):
-            import pdrl  # noqa: F401 - registers the pdrl/ env ids
-        return Monitor(gym.make(env_id, **kwargs))
+        try:
+            if env_id.startswith(PDRL_ENV_PREFIX):
+                import pdrl  # noqa: F401 - registers the pdrl/ env ids
+            env = gym.make(env_id, **kwargs)
+        except Exception as exc:
+            return _fail(exc, report, "construction")
+        return Monitor(_report_errors_wrapper()(env, report))
 
     return make
 
 
-def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int) -> Any:
+class EnvWorkers:
+    """The report files of one training run's worker subprocesses, and reading them back."""
+
+    def __init__(self) -> None:
+        import tempfile
+
+        self.dir = Path(tempfile.mkdtemp(prefix="pdrl-env-reports-"))
+        self.venvs: dict[str, Any] = {}
+
+    def report(self, split: str, i: int) -> str:
+        return str(self.dir / f"{split}-{i}.json")
+
+    def failure(self, env_id: str, exc: BaseException) -> EnvFailure:
+        """The worker's own error behind a broken pipe ``exc`` (or what is known without one)."""
+        for f in sorted(self.dir.glob("*.json")):
+            data = json.loads(f.read_text())
+            return EnvFailure(data["message"], data.get("traceback", ""))
+        for split, venv in self.venvs.items():
+            for i, proc in enumerate(getattr(venv, "processes", [])):
+                proc.join(timeout=5)
+                if proc.exitcode not in (None, 0):
+                    how = f"killed by signal {-proc.exitcode}" if proc.exitcode < 0 else f"exit code {proc.exitcode}"
+                    return EnvFailure(f"the {env_id} env of the {split} split (worker {i}) died without a message ({how})")
+        return EnvFailure(f"the {env_id} env's worker subprocess died without a message ({exc!r})")
+
+    def close(self) -> None:
+        import shutil
+
+        for venv in self.venvs.values():
+            close_vec_env(venv)
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+WORKER_DIED = (EOFError, ConnectionError, BrokenPipeError)
+"""What the parent sees when a worker subprocess has ended (SB3's SubprocVecEnv pipes)."""
+
+
+def close_vec_env(venv: Any) -> None:
+    """Close a vec env, also one whose worker died (a broken pipe: the other workers are terminated)."""
+    try:
+        venv.close()
+    except WORKER_DIED:
+        for proc in getattr(venv, "processes", []):
+            if proc.is_alive():
+                proc.terminate()
+            proc.join(timeout=5)
+        venv.closed = True
+
+
+def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int, workers: EnvWorkers | None = None) -> Any:
+    """``n`` envs of ``split``. With ``workers``, an env's error in its subprocess becomes an EnvFailure
+    with the env's message, and ``workers.close()`` closes the vec env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [env_factory(cfg.env_id, cfg.env_kwargs_for(split, seed + i)) for i in range(n)]
     subproc = cfg.vec_env == "subproc" or (cfg.vec_env == "auto" and (cfg.is_pdrl_env or n > 1))
-    return SubprocVecEnv(fns) if subproc else DummyVecEnv(fns)
+    kwargs = [cfg.env_kwargs_for(split, seed + i) for i in range(n)]
+    if not subproc:
+        venv = DummyVecEnv([env_factory(cfg.env_id, kw) for kw in kwargs])
+    else:
+        reports = [workers.report(split, i) if workers is not None else None for i in range(n)]
+        try:
+            venv = SubprocVecEnv([env_factory(cfg.env_id, kw, r) for kw, r in zip(kwargs, reports, strict=True)])
+        except WORKER_DIED as exc:
+            if workers is None:
+                raise
+            raise workers.failure(cfg.env_id, exc) from None
+    if workers is not None:
+        workers.venvs[split] = venv
+    return venv
 
 
 # --- run directory --------------------------------------------------------------------------------
@@ -312,13 +505,78 @@ def parse_config(argv: list[str]) -> tuple[TrainConfig, Path | None]:
     return cfg, None
 
 
+def _learn(cfg: TrainConfig, run_dir: Path, ckpt: Path | None, workers: EnvWorkers) -> None:
+    """Build the envs and the agent (fresh or from ``ckpt``), train, evaluate, save the final model."""
+    from pdrl.agents.callbacks import RunCallback, load_state, truncate_csv
+    from pdrl.agents.config import make_agent
+    from pdrl.agents.dqn import PDRLDQN
+
+    env = make_vec_env(cfg, "train", cfg.n_envs, cfg.seed, workers)
+    eval_env = make_vec_env(cfg, "validation", 1, cfg.seed + 10_000, workers) if cfg.eval_every > 0 else None
+    if ckpt is None:
+        model = make_agent(cfg.agent, env, seed=cfg.seed, episode_budget=cfg.episodes, device=cfg.device)
+        state = None
+    else:
+        model = PDRLDQN.load(ckpt / "model.zip", env=env, device=cfg.device)
+        model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+        state = load_state(ckpt)
+        model.set_random_seed(cfg.seed + state.timesteps)  # fresh, reproducible streams after a resume
+        truncate_csv(run_dir / "episodes.csv", state.episodes)
+        truncate_csv(run_dir / "eval.csv", state.eval_rows)
+        print(
+            f"resuming {run_dir} at step {model.num_timesteps}, episode {state.episodes}, "
+            f"epsilon {model.exploration_rate:.3f}",
+            file=sys.stderr,
+        )
+    callback = RunCallback(
+        run_dir,
+        episode_budget=cfg.episodes,
+        timestep_budget=cfg.timesteps,
+        checkpoint_every=cfg.checkpoint_every,
+        eval_every=cfg.eval_every,
+        eval_env=eval_env,
+        eval_episodes=cfg.eval_episodes,
+        eval_seed=cfg.seed + 10_000,
+        state=state,
+        progress=cfg.progress,
+    )
+    if cfg.timesteps is not None:
+        remaining = cfg.timesteps - model.num_timesteps
+    else:
+        remaining = 10**12  # stopped by the episode budget in the callback
+    if remaining > 0 and not (cfg.episodes and callback.state.episodes >= cfg.episodes):
+        model.learn(
+            total_timesteps=remaining,
+            callback=callback,
+            log_interval=None,
+            reset_num_timesteps=ckpt is None,
+        )
+    if eval_env is not None:  # the final policy competes for best_model too
+        callback.init_callback(model)
+        callback.open()
+        callback.run_evaluation()
+    callback.close()
+    from highd2sumo.atomic import atomic_file
+
+    with atomic_file(run_dir / "final_model.zip", mode="wb") as fh:
+        model.save(fh)
+
+
+ENV_ERROR_LOG = "env_error.log"
+"""Written into the run directory when the env fails: its traceback (the terminal shows its message)."""
+
+
+def _keep_traceback(run_dir: Path, failure: EnvFailure) -> None:
+    if failure.traceback:
+        (run_dir / ENV_ERROR_LOG).write_text(failure.traceback)
+        print(f"pdrl train: the env failed; its traceback: {run_dir / ENV_ERROR_LOG}", file=sys.stderr)
+
+
 def train(cfg: TrainConfig, *, resume_dir: Path | None = None, argv: list[str] | None = None) -> Path:
     """Run (or continue) one training run; returns its run directory."""
     import torch
 
-    from pdrl.agents.callbacks import RunCallback, find_checkpoint, load_state, truncate_csv
-    from pdrl.agents.config import make_agent
-    from pdrl.agents.dqn import PDRLDQN
+    from pdrl.agents.callbacks import find_checkpoint
 
     cfg.validate()
     torch.set_num_threads(cfg.torch_threads)
@@ -337,66 +595,18 @@ def train(cfg: TrainConfig, *, resume_dir: Path | None = None, argv: list[str] |
     if resume_dir is not None and ckpt is None:
         raise TrainError(f"--resume {run_dir}: no complete checkpoint in {run_dir / 'checkpoints'}")
 
-    env = eval_env = None
+    workers = EnvWorkers()
     try:
-        env = make_vec_env(cfg, "train", cfg.n_envs, cfg.seed)
-        eval_env = make_vec_env(cfg, "validation", 1, cfg.seed + 10_000) if cfg.eval_every > 0 else None
-    except (EOFError, ConnectionError, BrokenPipeError) as exc:
-        if env is not None:
-            env.close()
-        raise TrainError(f"the env {cfg.env_id} failed to start in its subprocess (its traceback is above): {exc!r}") from None
-    try:
-        if ckpt is None:
-            model = make_agent(cfg.agent, env, seed=cfg.seed, episode_budget=cfg.episodes, device=cfg.device)
-            state = None
-        else:
-            model = PDRLDQN.load(ckpt / "model.zip", env=env, device=cfg.device)
-            model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-            state = load_state(ckpt)
-            model.set_random_seed(cfg.seed + state.timesteps)  # fresh, reproducible streams after a resume
-            truncate_csv(run_dir / "episodes.csv", state.episodes)
-            truncate_csv(run_dir / "eval.csv", state.eval_rows)
-            print(
-                f"resuming {run_dir} at step {model.num_timesteps}, episode {state.episodes}, "
-                f"epsilon {model.exploration_rate:.3f}",
-                file=sys.stderr,
-            )
-        callback = RunCallback(
-            run_dir,
-            episode_budget=cfg.episodes,
-            timestep_budget=cfg.timesteps,
-            checkpoint_every=cfg.checkpoint_every,
-            eval_every=cfg.eval_every,
-            eval_env=eval_env,
-            eval_episodes=cfg.eval_episodes,
-            eval_seed=cfg.seed + 10_000,
-            state=state,
-            progress=cfg.progress,
-        )
-        if cfg.timesteps is not None:
-            remaining = cfg.timesteps - model.num_timesteps
-        else:
-            remaining = 10**12  # stopped by the episode budget in the callback
-        if remaining > 0 and not (cfg.episodes and callback.state.episodes >= cfg.episodes):
-            model.learn(
-                total_timesteps=remaining,
-                callback=callback,
-                log_interval=None,
-                reset_num_timesteps=ckpt is None,
-            )
-        if eval_env is not None:  # the final policy competes for best_model too
-            callback.init_callback(model)
-            callback.open()
-            callback.run_evaluation()
-        callback.close()
-        from highd2sumo.atomic import atomic_file
-
-        with atomic_file(run_dir / "final_model.zip", mode="wb") as fh:
-            model.save(fh)
+        _learn(cfg, run_dir, ckpt, workers)
+    except WORKER_DIED as exc:
+        failure = workers.failure(cfg.env_id, exc)
+        _keep_traceback(run_dir, failure)
+        raise failure from None
+    except EnvFailure as failure:
+        _keep_traceback(run_dir, failure)
+        raise
     finally:
-        env.close()
-        if eval_env is not None:
-            eval_env.close()
+        workers.close()
     return run_dir
 
 
