@@ -245,18 +245,19 @@ def _ranges(recordings: Any) -> str:
 
 # --- environments ----------------------------------------------------------------------------------
 # An env that fails inside its worker subprocess would otherwise kill the worker with a traceback and
-# leave the parent a bare ConnectionResetError / EOFError. The worker side (env_factory's thunk and
-# _ReportErrors) catches the exception at construction, reset and step, writes its message and traceback
+# leave the parent a bare ConnectionResetError / EOFError. The worker side (env_factory's thunk and its
+# ReportErrors wrapper) catches the exception at construction, reset and step, writes its message and traceback
 # to a report file and ends the worker quietly; the parent (EnvWorkers.failure) turns the broken pipe
 # into a TrainError carrying that message. In-process envs (DummyVecEnv) raise EnvFailure directly.
 
 
 class EnvFailure(TrainError):
-    """The env's own error, as one line (the traceback is kept in ``traceback``)."""
+    """The env's own error, as one line; its traceback and when it happened are kept beside."""
 
-    def __init__(self, message: str, traceback_text: str = "") -> None:
+    def __init__(self, message: str, traceback_text: str = "", during: str = "") -> None:
         super().__init__(message)
         self.traceback = traceback_text
+        self.during = during
 
 
 def env_message(exc: BaseException) -> str:
@@ -274,7 +275,7 @@ def env_message(exc: BaseException) -> str:
 def _fail(exc: BaseException, report: str | None, during: str) -> Any:
     import traceback
 
-    failure = EnvFailure(env_message(exc), traceback.format_exc())
+    failure = EnvFailure(env_message(exc), traceback.format_exc(), during)
     if report is None:  # in-process: the caller gets the one-line error
         raise failure from exc
     from highd2sumo.atomic import atomic_file
@@ -346,7 +347,7 @@ class EnvWorkers:
         """The worker's own error behind a broken pipe ``exc`` (or what is known without one)."""
         for f in sorted(self.dir.glob("*.json")):
             data = json.loads(f.read_text())
-            return EnvFailure(data["message"], data.get("traceback", ""))
+            return EnvFailure(data["message"], data.get("traceback", ""), data.get("during", ""))
         for split, venv in self.venvs.items():
             for i, proc in enumerate(getattr(venv, "processes", [])):
                 proc.join(timeout=5)
@@ -569,7 +570,8 @@ ENV_ERROR_LOG = "env_error.log"
 def _keep_traceback(run_dir: Path, failure: EnvFailure) -> None:
     if failure.traceback:
         (run_dir / ENV_ERROR_LOG).write_text(failure.traceback)
-        print(f"pdrl train: the env failed; its traceback: {run_dir / ENV_ERROR_LOG}", file=sys.stderr)
+        during = f" at {failure.during}" if failure.during else ""
+        print(f"pdrl train: the env failed{during}; its traceback: {run_dir / ENV_ERROR_LOG}", file=sys.stderr)
 
 
 def train(cfg: TrainConfig, *, resume_dir: Path | None = None, argv: list[str] | None = None) -> Path:
