@@ -9,7 +9,7 @@ HIGHD_DIR ?=
 SCENARIO ?= synthetic
 STAMP := $(VENV)/.installed
 
-.PHONY: setup net synth convert-highd stats predictor evaluate test test-all lint demo reproduce bench clean
+.PHONY: setup net synth convert-highd stats predictor evaluate test test-all test-install lint demo reproduce bench clean
 
 setup: $(STAMP)
 
@@ -43,6 +43,10 @@ test: $(STAMP)
 
 test-all: $(STAMP)
 	$(PY) -m pytest -n 2 -m ""
+
+# pip install . into a fresh venv outside the repo, then the commands from another folder (about 5 min)
+test-install: $(STAMP)
+	$(PY) -m pytest -m slow tests/test_install.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
