@@ -5,6 +5,8 @@ Steps (each skips work already done with the same settings):
 - ``synth``: generate the synthetic HighD-format recordings of ``scenarios/<name>.toml``
 - ``convert``: ``synth``, then convert them into SUMO scenarios
 - ``stats``: print the statistics of the generated recordings
+
+The config's data paths resolve against ``$PDRL_ROOT`` when set, else the current folder.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+import scenarios
 from highd2sumo.atomic import atomic_file
 from highd2sumo.errors import HighDFormatError, ScenarioError
 from highd2sumo.schema import recording_files
@@ -93,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m highd2sumo.make_default", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("step", choices=("synth", "convert", "stats"))
-    parser.add_argument("--config", default="synthetic", help="scenario config name or TOML path")
+    parser.add_argument("--config", default="synthetic",
+                        help=f"scenario config: one of {scenarios.names()} (shipped) or a TOML path")
     args = parser.parse_args(argv)
     try:
         cfg = load_config(args.config)
@@ -104,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             from highd2sumo.cli import main as cli_main
 
             return cli_main(["stats", str(cfg.highd_dir)])
-    except (HighDFormatError, ScenarioError, FileNotFoundError, FileExistsError) as exc:
+    except (HighDFormatError, ScenarioError, FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
