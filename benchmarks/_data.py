@@ -18,7 +18,7 @@ def scenario_kwargs() -> tuple[dict, str]:
     if (cfg.scenario_dir / "index.json").exists():
         rec = cfg.split("drl", "train")[0]
         return {"recordings": [rec]}, f"synthetic recording {rec} ({cfg.scenario_dir})"
-    from tests.env import scenes
+    from pdrl.sim import scenes
 
     d = Path(tempfile.mkdtemp(prefix="pdrl-bench-"))
     scenes.write_scene(d, scenes.traffic(seed=0, minutes=5.0, headway=1.2), recording=1, stretch=(0.0, 420.0))

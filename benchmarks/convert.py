@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from highd2sumo import schema  # noqa: E402
 from highd2sumo.convert import convert  # noqa: E402
-from highd2sumo.reader import read_recording  # noqa: E402
+from highd2sumo.readers.highd import read_recording  # noqa: E402
 
 TARGET_ROWS_PER_S = 500_000
 TARGET_RATIO = 3.0
@@ -41,7 +41,7 @@ def _generate(tmp: Path, source: str, minutes: float, seed: int) -> tuple[Path, 
         else:
             generate(root, recordings=1, minutes=minutes, seed=seed)
             return root, schema.list_recordings(root)[0], "synth"
-    from tests.highd.fixtures import make_traffic, write_recording
+    from highd2sumo.fixtures import make_traffic, write_recording
 
     write_recording(root, 1, make_traffic(vehicles=int(1000 * minutes / 17), minutes=minutes, seed=seed))
     return root, 1, "fixture"

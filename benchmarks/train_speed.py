@@ -45,7 +45,7 @@ def scenario_kwargs(cfg: TrainConfig, tmp: Path) -> dict:
             return {}
     except Exception:  # noqa: BLE001 - fall back to crafted traffic
         pass
-    from tests.env import scenes
+    from pdrl.sim import scenes
 
     for rec in (1, 2):
         scenes.write_scene(tmp, scenes.traffic(seed=rec, minutes=3.0), recording=rec, stretch=(0.0, 420.0))

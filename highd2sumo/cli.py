@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "convert":
             from highd2sumo.convert import run
         elif args.command == "validate":
-            from highd2sumo.reader import run_validate as run
+            from highd2sumo.readers.highd import run_validate as run
         elif args.command == "synth":
             from highd2sumo.synth import run
         else:

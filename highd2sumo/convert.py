@@ -15,30 +15,29 @@ import contextlib
 import hashlib
 import json
 import os
-import shutil
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
-
 import highd2sumo
 import sumo_net
-from highd2sumo import labels, schema, sumo_files
+from highd2sumo import schema
 from highd2sumo.atomic import atomic_dir, atomic_file
 from highd2sumo.errors import HighDFormatError
-from highd2sumo.reader import Recording, lane_id_range, read_meta, read_recording
-from highd2sumo.roadframe import RoadFrame, x_mirror
+from highd2sumo.readers.highd import carriageways, read_meta, read_recording, road_table
+from highd2sumo.roadframe import RoadTable
+from highd2sumo.scenario_format import (
+    MANIFEST_FILE,
+    SCENARIO_FILES,
+    index_entry,
+    scenario_name,
+    write_index,
+    write_scenario,
+)
 
-FORMAT_VERSION = 1
-INDEX_FILE = "index.json"
 REPORT_FILE = "conversion-report.json"
-MANIFEST_FILE = "manifest.json"
 TWO_LANE_CHOICES = ("convert", "skip")
-SCENARIO_FILES = ("trajectories.parquet", "vehicles.parquet", "routes.rou.xml", "network.net.xml",
-                  "scenario.sumocfg", MANIFEST_FILE)
 
 
 @dataclass
@@ -60,21 +59,6 @@ class Report:
         return asdict(self)
 
 
-def scenario_name(recording: int, direction: int) -> str:
-    return f"{recording:02d}-d{direction}"
-
-
-def sumo_version() -> str:
-    import importlib.metadata
-
-    try:
-        return importlib.metadata.version("eclipse-sumo")
-    except importlib.metadata.PackageNotFoundError:
-        import sumo
-
-        return sumo.__version__
-
-
 def sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -93,142 +77,24 @@ def _read_json(path: Path):
 # --------------------------------------------------------------------------- one scenario
 
 
-def build_scenario(rec: Recording, direction: int, folder: Path, sources: dict[str, str]) -> dict:
-    """Write the scenario of ``direction`` of ``rec`` into ``folder``; return its index entry.
-
-    Relies on the reader's guarantees: tracks sorted by (id, frame) with contiguous frames,
-    tracksMeta sorted by id with the same ids, so per-vehicle blocks align with its rows.
-    """
-    import pyarrow.parquet as pq
-
-    t = rec.tracks
-    meta = rec.tracks_meta
-    upper, lower = rec.upper_markings, rec.lower_markings
-    counts = meta["numFrames"].to_numpy()
-    row_dir = np.repeat(meta["drivingDirection"].to_numpy(), counts)
-    sel = np.flatnonzero(row_dir == direction)  # a take is faster than a boolean mask per column
-    vsel = meta["drivingDirection"].to_numpy() == direction
-    col = lambda c: t[c].to_numpy().take(sel)  # noqa: E731
-    mirror = x_mirror(t["x"].to_numpy(), t["width"].to_numpy()) if direction == 1 else None
-    markings = upper if direction == 1 else lower
-    frame = RoadFrame(direction, tuple(markings), mirror)
-    ids = col("id")
-    frames = col("frame")
-    length = col("width")
-    width = col("height")
-    road = frame.to_road(col("x"), col("y"), length, width, col("xVelocity"), col("yVelocity"),
-                         col("xAcceleration"))
-    first_id, _ = lane_id_range(upper, lower, direction)
-    lane = frame.lane_index(col("laneId"), first_id).astype(np.int8)
-    code, ttlc = labels.label(ids, lane, schema.FRAME_RATE)
-
-    # per vehicle (rows are sorted by id, frame)
-    v_ids = meta["id"].to_numpy()[vsel]
-    v_counts = counts[vsel]
-    starts = np.r_[0, np.cumsum(v_counts)[:-1]]
-    lasts = starts + v_counts - 1
-    v_class = meta["class"].to_numpy()[vsel].astype(str)
-    is_truck = v_class == "Truck"
-    class_row = np.repeat(is_truck, v_counts).astype(np.int8)
-    change = np.zeros(ids.size, dtype=np.int64)
-    change[1:] = (lane[1:] != lane[:-1]) & (ids[1:] == ids[:-1])
-    first_frame = int(frames[starts].min())
-    last_frame = int(frames[lasts].max())
-    vehicles = pa.table({
-        "id": pa.array(v_ids.astype(np.int32)),
-        "class": pa.DictionaryArray.from_arrays(pa.array(is_truck.astype(np.int8)), pa.array(list(schema.CLASSES))),
-        "length": pa.array(meta["width"].to_numpy()[vsel].astype(np.float32)),
-        "width": pa.array(meta["height"].to_numpy()[vsel].astype(np.float32)),
-        "first_frame": pa.array(frames[starts].astype(np.int32)),
-        "last_frame": pa.array(frames[lasts].astype(np.int32)),
-        "x_first": pa.array(road["x"][starts]),
-        "x_last": pa.array(road["x"][lasts]),
-        "lane_first": pa.array(lane[starts]),
-        "lane_last": pa.array(lane[lasts]),
-        "speed_first": pa.array(road["speed"][starts].astype(np.float32)),
-        "speed_mean": pa.array((np.add.reduceat(road["speed"], starts) / v_counts).astype(np.float32)),
-        "num_lane_changes": pa.array(np.add.reduceat(change, starts).astype(np.int32)),
-    })
-
-    # rows by (frame, id): a stable sort on frame keeps the id order within a frame
-    order = np.argsort(frames, kind="stable")
-    dict_str = lambda codes, names: pa.DictionaryArray.from_arrays(  # noqa: E731
-        pa.array(codes[order]), pa.array(list(names)))
-    trajectories = pa.table({
-        "frame": pa.array(frames[order].astype(np.int32)),
-        "id": pa.array(ids[order].astype(np.int32)),
-        "x": pa.array(road["x"][order]),
-        "y": pa.array(road["y"][order]),
-        "speed": pa.array(road["speed"][order].astype(np.float32)),
-        "vy": pa.array(road["vy"][order].astype(np.float32)),
-        "accel": pa.array(road["accel"][order].astype(np.float32)),
-        "lane": pa.array(lane[order]),
-        "manoeuvre": dict_str(code, labels.MANOEUVRES),
-        "ttlc": pa.array(ttlc[order]),
-        "class": dict_str(class_row, schema.CLASSES),
-        "length": pa.array(length[order].astype(np.float32)),
-        "width": pa.array(width[order].astype(np.float32)),
-    })
-    # dictionary pages only for the label/class columns: dictionary-encoding floats doubles the write;
-    # statistics only where readers filter (frame, id, lane): float statistics cost a third of the write
-    pq.write_table(trajectories, folder / "trajectories.parquet", compression="snappy",
-                   use_dictionary=["manoeuvre", "class", "lane"], write_statistics=["frame", "id", "lane"])
-    pq.write_table(vehicles, folder / "vehicles.parquet", compression="snappy", use_dictionary=["class"])
-
-    step = sumo_files.STEP_LENGTH
-    lanes = len(markings) - 1
-    sumo_files.write_text(folder / "routes.rou.xml", sumo_files.routes_xml(
-        v_ids, v_class, meta["width"].to_numpy()[vsel], meta["height"].to_numpy()[vsel],
-        (frames[starts] - first_frame) * step, lane[starts], road["x"][starts], road["speed"][starts],
-        lanes=lanes))
-    shutil.copyfile(sumo_net.net_path(lanes), folder / "network.net.xml")
-    sumo_files.write_text(folder / "scenario.sumocfg", sumo_files.sumocfg_xml())
-    speed_limit = float(rec.meta["speedLimit"])
-    manifest = {
-        "format_version": FORMAT_VERSION,
-        "converter_version": highd2sumo.__version__,
-        "sumo_version": sumo_version(),
-        "recording": rec.recording,
-        "direction": direction,
-        "location_id": int(rec.meta["locationId"]),
-        "frame_rate": schema.FRAME_RATE,
-        "step_length": step,
-        "lanes": lanes,
-        "num_vehicles": int(v_ids.size),
-        "num_frames": last_frame - first_frame + 1,
-        "first_frame": first_frame,
-        "last_frame": last_frame,
-        "x_mirror": mirror,
-        "stretch": [float(road["x"].min()), float(road["x"].max())],
-        "lane_markings": list(markings),
-        "lane_width": sumo_net.LANE_WIDTH,
-        "speed_limit": None if speed_limit < 0 else speed_limit,
-        "sources": sources,
-    }
-    (folder / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2) + "\n")
-    return index_entry(scenario_name(rec.recording, direction), manifest)
+def build_scenario(table: RoadTable, folder: Path, sources: dict[str, str]) -> dict:
+    """Write the scenario of one road-frame table (any dataset) into ``folder``; return its index entry."""
+    manifest = write_scenario(folder, table, converter_version=highd2sumo.__version__, sources=sources)
+    return index_entry(scenario_name(table.recording, table.direction), manifest)
 
 
-def index_entry(name: str, manifest: dict) -> dict:
-    return {
-        "name": name,
-        "recording": manifest["recording"],
-        "direction": manifest["direction"],
-        "lanes": manifest["lanes"],
-        "vehicles": manifest["num_vehicles"],
-        "frames": manifest["num_frames"],
-    }
+def _build_highd(rec, direction: int, folder: Path, sources: dict[str, str]) -> dict:
+    return build_scenario(road_table(rec, direction), folder, sources)
 
 
 # --------------------------------------------------------------------------- a run
 
 
-def _plan(meta: dict, tracks_meta: dict, recording: int, two_lane: str, report: Report) -> list[int]:
-    """Directions of a recording to convert; the others go to the report with a reason."""
+def _plan(directions: dict[int, tuple[int, int]], recording: int, two_lane: str, report: Report) -> list[int]:
+    """Directions of a recording to convert (``directions``: direction -> (lanes, vehicles)); the
+    others go to the report with a reason."""
     todo = []
-    for d in (1, 2):
-        lanes = len(meta["upperLaneMarkings" if d == 1 else "lowerLaneMarkings"]) - 1
-        n = int((tracks_meta["drivingDirection"] == d).sum())
+    for d, (lanes, n) in directions.items():
         reason = None
         if lanes not in sumo_net.LANE_COUNTS:
             reason = f"{lanes} lanes: only {' or '.join(map(str, sumo_net.LANE_COUNTS))} lanes per direction are supported"
@@ -245,19 +111,6 @@ def _plan(meta: dict, tracks_meta: dict, recording: int, two_lane: str, report: 
 
 def _source_hashes(rec_files: dict[str, Path]) -> dict[str, str]:
     return {p.name: sha256(p) for k, p in rec_files.items() if k != "highway"}
-
-
-def write_index(out: Path) -> list[dict]:
-    """(Re)write ``OUT/index.json`` from the manifests of the scenario folders in ``out``."""
-    entries = []
-    for m in sorted(Path(out).glob(f"*/{MANIFEST_FILE}")):
-        manifest = _read_json(m)
-        if manifest is not None and not m.parent.name.startswith("."):
-            entries.append(index_entry(m.parent.name, manifest))
-    with atomic_file(Path(out) / INDEX_FILE) as fh:
-        json.dump({"format_version": FORMAT_VERSION, "scenarios": entries}, fh, indent=2)
-        fh.write("\n")
-    return entries
 
 
 def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid: bool = False,
@@ -288,7 +141,7 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
             for r in it:
                 try:
                     meta, tracks_meta = read_meta(root, r)
-                    todo = _plan(meta, tracks_meta, r, two_lane, report)
+                    todo = _plan(carriageways(meta, tracks_meta), r, two_lane, report)
                     # hash in a thread (hashlib releases the GIL) while the tracks are read,
                     # unless an existing scenario needs the hashes first
                     hashing = pool.submit(_source_hashes, schema.recording_files(root, r))
@@ -323,7 +176,7 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
                 for d in build:
                     tmp = stack.enter_context(atomic_dir(out / scenario_name(r, d), force=True))
                     os.chmod(tmp, 0o755)  # mkdtemp makes it private
-                    jobs.append(pool.submit(build_scenario, rec, d, tmp, sources))
+                    jobs.append(pool.submit(_build_highd, rec, d, tmp, sources))
                 for d, job in zip(build, jobs, strict=True):
                     job.result()
                     report.converted.append(scenario_name(r, d))

@@ -1,4 +1,10 @@
-"""HighD image frame <-> road frame (docs/formats.md, "The road frame").
+"""The road frame (docs/formats.md, "The road frame"): the table every dataset reader
+produces, and HighD's image frame <-> road frame.
+
+:class:`RoadTable` is one carriageway of one recording in the road frame, the only input
+the converter needs (``highd2sumo.scenario_format.write_scenario``); a dataset reader
+(``highd2sumo.readers.<dataset>``) maps its own files onto it. :class:`RoadFrame` is
+HighD's map (``highd2sumo.readers.highd`` uses it).
 
 Road frame: all traffic drives towards +x; ``x`` is the front bumper; ``y`` the lateral
 position of the centre, 0 at the right road edge, growing to the left; lane i spans
@@ -18,6 +24,68 @@ from dataclasses import dataclass
 import numpy as np
 
 from sumo_net import LANE_WIDTH
+
+
+@dataclass(frozen=True, eq=False)
+class RoadTable:
+    """One carriageway of one recording in the road frame: what a dataset reader produces.
+
+    Per-row arrays are sorted by (id, frame) with contiguous frames per vehicle; per-vehicle
+    arrays follow the ids of the rows in that order (one entry per distinct id).
+    """
+
+    recording: int
+    direction: int
+    """The dataset's driving direction (HighD: 1 upper, 2 lower); names the scenario ``NN-dD``."""
+    lanes: int
+    # per row
+    id: np.ndarray
+    frame: np.ndarray
+    x: np.ndarray
+    """Front bumper (m), growing in the driving direction."""
+    y: np.ndarray
+    """Lateral centre (m), 0 at the right road edge, + left."""
+    speed: np.ndarray
+    vy: np.ndarray
+    accel: np.ndarray
+    lane: np.ndarray
+    """Lane index, 0 = rightmost."""
+    length: np.ndarray
+    width: np.ndarray
+    # per vehicle
+    vehicle_class: np.ndarray
+    """"Car" or "Truck"."""
+    vehicle_length: np.ndarray
+    vehicle_width: np.ndarray
+    # provenance and constants (the manifest's)
+    frame_rate: int = 25
+    lane_markings: tuple[float, ...] = ()
+    """The source's lane markings of this carriageway (m, the source's lateral axis); empty: the
+    road frame's own lane boundaries (crafted data)."""
+    x_mirror: float | None = None
+    """The mirror of a carriageway driven towards the source's -x (None: not mirrored)."""
+    location_id: int = 0
+    speed_limit: float | None = None
+    """m/s, None when the source has none."""
+
+    @classmethod
+    def from_rows(cls, rows: dict[str, np.ndarray], *, recording: int, direction: int, lanes: int,
+                  **provenance) -> RoadTable:
+        """A table from per-row arrays in any order (``id, frame, x, y, speed, vy, lane, length,
+        width``, optionally ``accel`` (default 0) and ``class`` (default "Car")); the vehicles'
+        class and size are those of their first row."""
+        order = np.lexsort((rows["frame"], rows["id"]))
+        r = {k: np.asarray(v)[order] for k, v in rows.items()}
+        n = r["id"].size
+        first = np.flatnonzero(np.r_[True, r["id"][1:] != r["id"][:-1]]) if n else np.zeros(0, np.int64)
+        cls_row = r["class"] if "class" in r else np.full(n, "Car", dtype=object)
+        return cls(recording, direction, lanes, id=r["id"], frame=r["frame"],
+                   x=r["x"].astype(np.float64), y=r["y"].astype(np.float64),
+                   speed=r["speed"].astype(np.float64), vy=r["vy"].astype(np.float64),
+                   accel=np.asarray(r["accel"] if "accel" in r else np.zeros(n), np.float64),
+                   lane=r["lane"].astype(np.int8), length=r["length"], width=r["width"],
+                   vehicle_class=np.asarray(cls_row)[first].astype(str),
+                   vehicle_length=r["length"][first], vehicle_width=r["width"][first], **provenance)
 
 
 @dataclass(frozen=True)

@@ -3,87 +3,31 @@
 For the predictor's tests and benchmarks, where no converted data exists yet:
 vehicles enter at x = 0 in random lanes at constant speed; each may change lane
 at random times with a smooth lateral profile (``lc_duration`` s, the lane
-index changing when the centre crosses the line, halfway). Labels follow the
-formats' rule. Writes only ``trajectories.parquet`` and ``manifest.json`` (the
-parts the predictor reads) plus ``index.json``.
+index changing when the centre crosses the line, halfway). Written with
+``highd2sumo.scenario_format`` (which labels the rows), plus ``index.json``.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
-from highd2sumo.atomic import atomic_file, atomic_path
+from highd2sumo import scenario_format
+from highd2sumo.roadframe import RoadTable
 from sumo_net import LANE_WIDTH
 
 FRAME_RATE = 25
-
-
-def labels(ids: np.ndarray, lane: np.ndarray, horizon: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
-    """Manoeuvre names and ttlc per row of a (id, frame)-sorted table with contiguous frames."""
-    n = ids.size
-    man = np.full(n, "LK", dtype=object)
-    ttlc = np.full(n, np.nan, dtype=np.float32)
-    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
-    for start, end in zip(starts, np.r_[starts[1:], n], strict=True):
-        ln = lane[start:end]
-        m = end - start
-        idx = np.arange(m)
-        change = np.r_[False, ln[1:] != ln[:-1]]
-        nxt = np.minimum.accumulate(np.where(change, idx, m)[::-1])[::-1]  # first change >= f
-        hit = (nxt < m) & ((nxt - idx) <= horizon * FRAME_RATE + 1e-9)
-        g = nxt[hit]
-        man[start + idx[hit]] = np.where(ln[g] > ln[g - 1], "LLC", "RLC")
-        ttlc[start + idx[hit]] = (g - idx[hit]) / FRAME_RATE
-    return man, ttlc
 
 
 def write_scene(
     out: Path, table: dict[str, np.ndarray], *, recording: int, direction: int, lanes: int
 ) -> Path:
     """Write one scenario folder from per-row arrays (frame, id, x, y, speed, vy, lane, length, width,
-    optionally accel / class); rows are sorted by (frame, id) and labelled here."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    order = np.lexsort((table["frame"], table["id"]))  # by id, then frame: for labelling
-    t = {k: np.asarray(v)[order] for k, v in table.items()}
-    man, ttlc = labels(t["id"], t["lane"])
-    t["manoeuvre"], t["ttlc"] = man, ttlc
-    order = np.lexsort((t["id"], t["frame"]))
-    t = {k: v[order] for k, v in t.items()}
-    n = t["id"].size
-    cols = {
-        "frame": pa.array(t["frame"], pa.int32()),
-        "id": pa.array(t["id"], pa.int32()),
-        "x": pa.array(t["x"], pa.float64()),
-        "y": pa.array(t["y"], pa.float64()),
-        "speed": pa.array(t["speed"], pa.float32()),
-        "vy": pa.array(t["vy"], pa.float32()),
-        "accel": pa.array(t.get("accel", np.zeros(n)), pa.float32()),
-        "lane": pa.array(t["lane"], pa.int8()),
-        "manoeuvre": pa.array(list(t["manoeuvre"]), pa.string()).dictionary_encode(),
-        "ttlc": pa.array(t["ttlc"], pa.float32()),
-        "class": pa.array(list(t.get("class", ["Car"] * n)), pa.string()).dictionary_encode(),
-        "length": pa.array(t["length"], pa.float32()),
-        "width": pa.array(t["width"], pa.float32()),
-    }
-    with atomic_path(out / "trajectories.parquet") as tmp:
-        pq.write_table(pa.table(cols), tmp)
-    frames = t["frame"]
-    manifest = {
-        "format_version": 1, "converter_version": "toytraffic", "recording": recording, "direction": direction,
-        "frame_rate": FRAME_RATE, "step_length": 0.04, "lanes": lanes, "num_vehicles": int(np.unique(t["id"]).size),
-        "num_frames": int(frames.max() - frames.min() + 1) if n else 0,
-        "first_frame": int(frames.min()) if n else 1, "last_frame": int(frames.max()) if n else 1,
-        "x_mirror": None, "lane_width": LANE_WIDTH,
-    }  # fmt: skip
-    with atomic_file(out / "manifest.json") as fh:
-        json.dump(manifest, fh, indent=1)
-    return out
+    optionally accel / class) with ``highd2sumo.scenario_format`` (which labels the rows)."""
+    road = RoadTable.from_rows(table, recording=recording, direction=direction, lanes=lanes, frame_rate=FRAME_RATE)
+    scenario_format.write_scenario(out, road, converter_version="toytraffic", sources={})
+    return Path(out)
 
 
 def simulate(
@@ -139,13 +83,10 @@ def write_dataset(
 ) -> Path:
     """Toy scenarios ``root/NN-d2`` for each recording, and ``root/index.json``."""
     root = Path(root)
-    index = []
     for r in recordings:
         table = simulate(seconds=seconds, lanes=lanes, seed=seed + r, **kw)
-        write_scene(root / f"{r:02d}-d2", table, recording=r, direction=2, lanes=lanes)
-        index.append({"name": f"{r:02d}-d2", "recording": r, "direction": 2, "lanes": lanes})
-    with atomic_file(root / "index.json") as fh:
-        json.dump(index, fh, indent=1)
+        write_scene(root / scenario_format.scenario_name(r, 2), table, recording=r, direction=2, lanes=lanes)
+    scenario_format.write_index(root)
     return root
 
 

@@ -1,4 +1,7 @@
-"""A converted scenario (docs/formats.md) loaded from Parquet into flat numpy arrays.
+"""A converted scenario (docs/formats.md) loaded into flat numpy arrays for the simulation.
+
+Files are read through ``highd2sumo.scenario_format`` (the one module of the format); this
+module checks what the simulation relies on and builds the arrays.
 
 Rows stay in the file's order (by ``frame``, then ``id``); ``offsets[k]`` is the first
 row of frame ``first_frame + k``, so one frame's vehicles are a contiguous slice.
@@ -7,14 +10,13 @@ Loaded scenarios are cached per process (resets reuse them).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
+from highd2sumo import scenario_format
 from highd2sumo.errors import ScenarioError
 
 MANOEUVRES = ("LK", "RLC", "LLC")
@@ -90,16 +92,6 @@ def _fail(file: Path, problem: str, column: str | None = None) -> ScenarioError:
     return ScenarioError(f"{file}:{where} {problem}")
 
 
-def _read(file: Path, columns: tuple[str, ...]):
-    if not file.exists():
-        raise _fail(file, "missing; expected a converted scenario folder (docs/formats.md)")
-    table = pq.read_table(file)
-    missing = [c for c in columns if c not in table.column_names]
-    if missing:
-        raise _fail(file, f"missing columns {missing}; expected {list(columns)}")
-    return table
-
-
 def _codes(table, file: Path) -> np.ndarray:
     col = table.column("manoeuvre").combine_chunks()
     import pyarrow as pa
@@ -120,21 +112,16 @@ def _codes(table, file: Path) -> np.ndarray:
 def load_scenario(path: str | Path) -> Scenario:
     """Read one scenario folder; clear ScenarioError naming the file and field when malformed."""
     path = Path(path)
-    mfile = path / "manifest.json"
-    if not mfile.exists():
-        raise _fail(mfile, "missing; expected a converted scenario folder (docs/formats.md)")
-    manifest = json.loads(mfile.read_text())
-    for key in MANIFEST_KEYS:
-        if key not in manifest:
-            raise _fail(mfile, f"missing key '{key}'")
+    mfile = path / scenario_format.MANIFEST_FILE
+    manifest = scenario_format.read_manifest(path, MANIFEST_KEYS)
     if abs(float(manifest["step_length"]) - 0.04) > 1e-9:
         raise _fail(mfile, f"step_length {manifest['step_length']}; expected 0.04", "step_length")
     lanes = int(manifest["lanes"])
     if lanes not in (2, 3):
         raise _fail(mfile, f"lanes {lanes}; expected 2 or 3", "lanes")
-    tfile, vfile = path / "trajectories.parquet", path / "vehicles.parquet"
-    t = _read(tfile, TRAJ_COLUMNS)
-    v = _read(vfile, VEH_COLUMNS)
+    tfile, vfile = path / scenario_format.TRAJECTORIES_FILE, path / scenario_format.VEHICLES_FILE
+    t = scenario_format.read_table(tfile, TRAJ_COLUMNS)
+    v = scenario_format.read_table(vfile, VEH_COLUMNS)
 
     ids = v.column("id").to_numpy().astype(np.int64)
     order = np.argsort(ids, kind="stable")
@@ -225,20 +212,11 @@ class IndexEntry:
 def read_index(scenario_dir: str | Path) -> list[IndexEntry]:
     """The scenarios listed in ``scenario_dir/index.json``; a clear error when it is missing."""
     d = Path(scenario_dir)
-    f = d / "index.json"
+    f = d / scenario_format.INDEX_FILE
     if not f.exists():
         raise FileNotFoundError(
             f"no converted scenarios at {d} ({f.name} missing): run `make convert-highd` "
             "(or set PDRL_ROOT to the folder that holds data/scenarios)"
         )
-    raw = json.loads(f.read_text())
-    items = raw["scenarios"] if isinstance(raw, dict) and "scenarios" in raw else raw
-    if not isinstance(items, list):
-        raise ScenarioError(f"{f}: expected a list of scenarios (or {{'scenarios': [...]}})")
-    out = []
-    for i, it in enumerate(items):
-        try:
-            out.append(IndexEntry(str(it["name"]), int(it["recording"]), int(it["direction"]), d / str(it["name"])))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ScenarioError(f"{f}: entry {i}: needs name, recording, direction ({exc})") from None
-    return out
+    return [IndexEntry(str(it["name"]), int(it["recording"]), int(it["direction"]), d / str(it["name"]))
+            for it in scenario_format.read_index(d)]

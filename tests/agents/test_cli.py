@@ -205,7 +205,7 @@ def test_help_explains_the_command(capsys):
 
 def test_cli_on_the_pdrl_env_with_parallel_subprocess_envs(tmp_path):
     """The real env (libsumo, one simulation per subprocess) on a crafted two-recording scene."""
-    from tests.env import scenes
+    from pdrl.sim import scenes
 
     scn = tmp_path / "scenes"
     for rec in (1, 2):

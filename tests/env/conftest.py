@@ -4,7 +4,7 @@ import gymnasium as gym
 import pytest
 
 import pdrl  # noqa: F401 - registers the ids
-from tests.env import scenes
+from pdrl.sim import scenes
 
 _count = itertools.count(1)
 

@@ -1,7 +1,7 @@
 """Bounding-box contacts and who caused them, on crafted scenes (real libsumo)."""
 
+from pdrl.sim import scenes
 from sumo_net import lane_center
-from tests.env import scenes
 from tests.env.conftest import ego_track
 
 

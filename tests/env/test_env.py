@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from pdrl.envs import observation
+from pdrl.sim import scenes
 from pdrl.sim.history import EGO_ID
 from sumo_net import LANE_WIDTH, lane_center
-from tests.env import scenes
 from tests.env.conftest import ego_track
 
 

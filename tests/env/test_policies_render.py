@@ -6,7 +6,7 @@ from PIL import Image
 
 from pdrl.envs.render import EGO, main
 from pdrl.envs.rules import MOBIL, make_policy
-from tests.env import scenes
+from pdrl.sim import scenes
 from tests.env.conftest import ego_track
 
 

@@ -4,7 +4,7 @@ Used by the evaluation tests so that evaluation, results and sweeps run for real
 (real gymnasium env, real SB3 DQN models trained for a few hundred steps, real
 worker processes) without SUMO. The env reads converted-scenario folders
 (``index.json``, ``vehicles.parquet``, ``manifest.json``, docs/formats.md) written by
-:func:`make_scenarios`, exposes ``entries`` and ``ego_slots(name)`` like pdrl's env,
+:func:`make_scenarios` through highd2sumo.scenario_format, exposes ``entries`` and ``ego_slots(name)`` like pdrl's env,
 takes ``reset(options={"scenario", "ego_id"})`` and ends episodes with the info keys
 evaluation reads. The trainer writes run directories laid out like ``pdrl train``'s.
 
@@ -24,6 +24,9 @@ import numpy as np
 import pandas as pd
 from gymnasium import spaces
 
+from highd2sumo import scenario_format
+from highd2sumo.roadframe import RoadTable
+
 ENV_ID = "tests.evaluate.toy:ToyHighway-v0"
 LANES = 3
 LENGTH_M = 300.0
@@ -33,26 +36,31 @@ KEEP, LEFT, RIGHT = 0, 1, 2
 
 
 def make_scenarios(root: Path, recordings=(1,), directions=(1, 2), cars: int = 8, trucks: int = 2) -> Path:
-    """Converted-scenario folders ``NN-dD`` with a vehicles table and a manifest: ``cars`` cars
-    crossing the whole stretch (ego slots) plus trucks and one car that leaves early (not slots)."""
+    """Converted-scenario folders ``NN-dD`` (highd2sumo.scenario_format): ``cars`` cars crossing the
+    whole stretch (ego slots) plus trucks and one car that leaves early (not slots)."""
     root = Path(root)
-    index = []
     for rec in recordings:
         for d in directions:
-            sub = root / f"{rec:02d}-d{d}"
-            sub.mkdir(parents=True, exist_ok=True)
             n = cars + trucks + 1
-            ids = np.arange(1, n + 1) + 100 * d
             cls = ["Car"] * cars + ["Truck"] * trucks + ["Car"]
-            x_first = np.full(n, 4.5)
             x_last = np.full(n, 420.0)
             x_last[-1] = 200.0  # leaves the stretch early: not an ego slot
-            pd.DataFrame({"id": ids.astype("int32"), "class": cls, "length": 4.5, "width": 1.8,
-                          "x_first": x_first, "x_last": x_last}).to_parquet(sub / "vehicles.parquet")
-            (sub / "manifest.json").write_text(json.dumps({"recording": rec, "direction": d, "lanes": 3,
-                                                           "stretch": [4.5, 420.0]}))
-            index.append({"name": sub.name, "recording": rec, "direction": d})
-    (root / "index.json").write_text(json.dumps(index))
+            rows: dict[str, list] = {k: [] for k in ("frame", "id", "x", "y", "speed", "vy", "lane", "class",
+                                                      "length", "width")}
+            for i in range(n):
+                frames = int((x_last[i] - 4.5) / (SPEED * 0.04)) + 1
+                lane = i % LANES
+                for k, v in (("frame", np.arange(1, frames + 1)), ("id", np.full(frames, 100 * d + i + 1)),
+                             ("x", np.linspace(4.5, x_last[i], frames)), ("y", np.full(frames, 3.75 * (lane + 0.5))),
+                             ("speed", np.full(frames, SPEED)), ("vy", np.zeros(frames)),
+                             ("lane", np.full(frames, lane)), ("class", np.full(frames, cls[i], dtype=object)),
+                             ("length", np.full(frames, 4.5)), ("width", np.full(frames, 1.8))):
+                    rows[k].append(v)
+            table = RoadTable.from_rows({k: np.concatenate(v) for k, v in rows.items()}, recording=rec,
+                                        direction=d, lanes=LANES)
+            scenario_format.write_scenario(root / scenario_format.scenario_name(rec, d), table,
+                                           converter_version="tests.evaluate.toy", sources={}, stretch=(4.5, 420.0))
+    scenario_format.write_index(root)
     return root
 
 
@@ -67,7 +75,7 @@ def _slots(scenario_dir: Path, entries: list[Entry], margin: float = 10.0) -> pd
     rows = []
     for e in entries:
         veh = pd.read_parquet(scenario_dir / e.name / "vehicles.parquet")
-        lo, hi = json.loads((scenario_dir / e.name / "manifest.json").read_text())["stretch"]
+        lo, hi = scenario_format.read_manifest(scenario_dir / e.name)["stretch"]
         ok = (veh["class"] == "Car") & (veh["x_first"] <= lo + margin) & (veh["x_last"] >= hi - margin)
         rows += [(e.name, e.recording, int(v)) for v in veh.loc[ok, "id"]]
     return pd.DataFrame(rows, columns=["scenario", "recording", "ego_id"])
@@ -86,7 +94,7 @@ class ToyHighway(gymnasium.Env):
         if state not in ("base", "ground_truth", "predicted"):
             raise ValueError(f"state must be base, ground_truth or predicted, got {state!r}")
         self.scenario_dir, self.split, self.state, self.traffic = Path(scenario_dir), split, state, traffic
-        index = json.loads((self.scenario_dir / "index.json").read_text())
+        index = scenario_format.read_index(self.scenario_dir)
         self.entries = [Entry(e["name"], e["recording"]) for e in index
                         if recordings is None or e["recording"] in recordings]
         self.slots = _slots(self.scenario_dir, self.entries)

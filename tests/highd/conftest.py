@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.highd import fixtures
+from highd2sumo import fixtures
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -12,10 +12,9 @@ import pytest
 
 import highd2sumo
 import sumo_net
-from highd2sumo import schema
+from highd2sumo import fixtures, schema
 from highd2sumo.convert import convert
-from highd2sumo.scenario import read_index, read_manifest
-from tests.highd import fixtures
+from highd2sumo.scenario_format import read_index, read_manifest
 from tests.highd.conftest import run_cli, run_main
 
 TRAJ_TYPES = {

@@ -6,10 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from highd2sumo import schema
+from highd2sumo import fixtures, schema
 from highd2sumo.convert import convert
 from highd2sumo.labels import LK, LLC, RLC, label
-from tests.highd import fixtures
 
 
 def test_label_exact_values():

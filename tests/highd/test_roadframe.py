@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from highd2sumo.fixtures import MARKINGS_3, lane_centres
 from highd2sumo.roadframe import RoadFrame
 from sumo_net import LANE_WIDTH
-from tests.highd.fixtures import MARKINGS_3, lane_centres
 
 UPPER, LOWER = MARKINGS_3
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from highd2sumo import fixtures
 from highd2sumo.convert import convert
-from tests.highd import fixtures
 from tests.highd.roundtrip import check_round_trip
 
 

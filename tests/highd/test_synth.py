@@ -300,7 +300,7 @@ def test_two_lane_recording_and_bad_arguments(tmp_path, capsys):
 
 
 def test_reader_validates_generated_recordings(root, rec, capsys):
-    from highd2sumo.reader import read_recording
+    from highd2sumo.readers.highd import read_recording
 
     tracks, meta, _, upper, lower = rec
     r = read_recording(root, 1)

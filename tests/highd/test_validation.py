@@ -10,7 +10,7 @@ import pytest
 
 from highd2sumo import schema
 from highd2sumo.errors import HighDFormatError
-from highd2sumo.reader import read_recording
+from highd2sumo.readers.highd import read_recording
 from tests.highd.conftest import run_cli
 
 
@@ -225,7 +225,7 @@ def test_recording_id_mismatch(small_copy, tmp_path):
 
 
 def test_validate_reports_every_recording(small_copy, tmp_path):
-    from tests.highd import fixtures
+    from highd2sumo import fixtures
 
     fixtures.write_small(small_copy, 2)
     set_cell(files(small_copy)["tracks"], 5, "laneId", "1")

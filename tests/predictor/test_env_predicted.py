@@ -6,7 +6,7 @@ import pytest
 import torch
 
 envs = pytest.importorskip("pdrl.envs")
-scenes = pytest.importorskip("tests.env.scenes")
+scenes = pytest.importorskip("pdrl.sim.scenes")
 
 import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402

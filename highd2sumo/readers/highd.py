@@ -1,9 +1,11 @@
-"""Read and validate one HighD recording (official layout), fast and before any conversion.
+"""The HighD reader: read and validate one recording (official layout), map it onto the road frame.
 
 ``read_recording(root, recording)`` parses the three CSV files with Arrow's CSV reader and
 explicit column types, then checks the whole recording with vectorised numpy (no per-row
 Python). Every failure is a :class:`HighDFormatError` naming the file, the column, the CSV
-line (header = line 1) or the track id, and what was expected.
+line (header = line 1) or the track id, and what was expected. ``road_table(rec, direction)``
+is one carriageway of it in the road frame (:class:`highd2sumo.roadframe.RoadTable`), what
+the converter writes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import pyarrow.csv as pacsv
 
 from highd2sumo import schema
 from highd2sumo.errors import HighDFormatError
+from highd2sumo.roadframe import RoadFrame, RoadTable, x_mirror
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -448,6 +451,47 @@ def read_recording(root: str | Path, recording: int) -> Recording:
 
     tracks = pd.DataFrame(t, copy=False)
     return Recording(recording=recording, tracks=tracks, tracks_meta=_meta_frame(m, classes), meta=meta, files=files)
+
+
+def carriageways(meta: dict, tracks_meta: dict[str, np.ndarray]) -> dict[int, tuple[int, int]]:
+    """Lanes and vehicles of each driving direction, from :func:`read_meta`'s tables."""
+    return {d: (len(meta["upperLaneMarkings" if d == 1 else "lowerLaneMarkings"]) - 1,
+                int((tracks_meta["drivingDirection"] == d).sum())) for d in (1, 2)}
+
+
+def road_table(rec: Recording, direction: int) -> RoadTable:
+    """The vehicles of ``rec`` driving in ``direction``, in the road frame.
+
+    Relies on the reader's guarantees: tracks sorted by (id, frame) with contiguous frames,
+    tracksMeta sorted by id with the same ids, so per-vehicle blocks align with its rows.
+    """
+    t = rec.tracks
+    meta = rec.tracks_meta
+    upper, lower = rec.upper_markings, rec.lower_markings
+    counts = meta["numFrames"].to_numpy()
+    row_dir = np.repeat(meta["drivingDirection"].to_numpy(), counts)
+    sel = np.flatnonzero(row_dir == direction)  # a take is faster than a boolean mask per column
+    vsel = meta["drivingDirection"].to_numpy() == direction
+    col = lambda c: t[c].to_numpy().take(sel)  # noqa: E731
+    mirror = x_mirror(t["x"].to_numpy(), t["width"].to_numpy()) if direction == 1 else None
+    markings = upper if direction == 1 else lower
+    frame = RoadFrame(direction, tuple(markings), mirror)
+    length = col("width")
+    width = col("height")
+    road = frame.to_road(col("x"), col("y"), length, width, col("xVelocity"), col("yVelocity"),
+                         col("xAcceleration"))
+    first_id, _ = lane_id_range(upper, lower, direction)
+    speed_limit = float(rec.meta["speedLimit"])
+    return RoadTable(
+        recording=rec.recording, direction=direction, lanes=len(markings) - 1,
+        id=col("id"), frame=col("frame"), x=road["x"], y=road["y"], speed=road["speed"], vy=road["vy"],
+        accel=road["accel"], lane=frame.lane_index(col("laneId"), first_id).astype(np.int8),
+        length=length, width=width,
+        vehicle_class=meta["class"].to_numpy()[vsel].astype(str),
+        vehicle_length=meta["width"].to_numpy()[vsel], vehicle_width=meta["height"].to_numpy()[vsel],
+        frame_rate=schema.FRAME_RATE, lane_markings=tuple(markings), x_mirror=mirror,
+        location_id=int(rec.meta["locationId"]), speed_limit=None if speed_limit < 0 else speed_limit,
+    )
 
 
 def run_validate(args) -> int:
