@@ -23,4 +23,4 @@ def scenario_kwargs() -> tuple[dict, str]:
     d = Path(tempfile.mkdtemp(prefix="pdrl-bench-"))
     scenes.write_scene(d, scenes.traffic(seed=0, minutes=5.0, headway=1.2), recording=1, stretch=(0.0, 420.0))
     return ({"scenario_dir": str(d), "recordings": [1]},
-            f"CRAFTED traffic (tests/env/scenes.traffic; no converted synthetic data at {cfg.scenario_dir})")
+            f"CRAFTED traffic (pdrl.sim.scenes.traffic; no converted synthetic data at {cfg.scenario_dir})")

@@ -4,7 +4,7 @@
 
 Without --highd, generates a ~17-minute recording (~1,000 vehicles) into a temporary
 folder with ``highd2sumo.synth.generate`` (SUMO microsimulation), or, with
-``--source fixture``, with the test fixture builder (simple kinematics, no SUMO).
+``--source fixture``, with ``highd2sumo.fixtures`` (simple kinematics, no SUMO).
 Prints rows/s of ``highd2sumo.convert.convert`` (read, validate, road frame, labels,
 Parquet, routes; best of --repeat) and its ratio to ``pandas.read_csv(tracks,
 engine="pyarrow")`` (best of --repeat). Targets: >= 500k rows/s, <= 3x the bare read.
@@ -34,13 +34,10 @@ TARGET_RATIO = 3.0
 def _generate(tmp: Path, source: str, minutes: float, seed: int) -> tuple[Path, int, str]:
     root = tmp / "highd"
     if source == "synth":
-        try:
-            from highd2sumo.synth import generate
-        except ImportError:
-            print("highd2sumo.synth is not available here: using the fixture builder (--source fixture)")
-        else:
-            generate(root, recordings=1, minutes=minutes, seed=seed)
-            return root, schema.list_recordings(root)[0], "synth"
+        from highd2sumo.synth import generate
+
+        generate(root, recordings=1, minutes=minutes, seed=seed)
+        return root, schema.list_recordings(root)[0], "synth"
     from highd2sumo.fixtures import make_traffic, write_recording
 
     write_recording(root, 1, make_traffic(vehicles=int(1000 * minutes / 17), minutes=minutes, seed=seed))

@@ -12,7 +12,7 @@ in wall-clock time and in CPU seconds (this process plus the env subprocesses): 
 with other jobs the CPU figure is the one that says what an idle machine would do.
 
 Scenarios: the synthetic default (``make convert-highd``) when it exists, else two recordings of
-crafted free-flowing traffic written to a temporary folder (tests/env/scenes.py), which has the
+crafted free-flowing traffic written to a temporary folder (pdrl.sim.scenes), which has the
 same 420 m stretch and so about the same episode length.
 """
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from highd2sumo import scenario_format
 from highd2sumo.atomic import atomic_path
 from highd2sumo.errors import ScenarioError
 from highd2sumo.splits import load_config
@@ -196,17 +197,7 @@ def state_vector(*, tx, ty, tspeed, tvy, tlane, lanes, owner, is_target, x, spee
 
 # ---- building ------------------------------------------------------------------------------------
 def _manifest(scene_dir: Path) -> dict:
-    p = scene_dir / "manifest.json"
-    if not p.exists():
-        raise ScenarioError(f"{p}: missing; expected a converted scenario (docs/formats.md)")
-    try:
-        m = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid JSON ({exc})") from None
-    for key in ("recording", "lanes"):
-        if key not in m:
-            raise ScenarioError(f"{p}: field '{key}' missing; expected the manifest keys of docs/formats.md")
-    return m
+    return scenario_format.read_manifest(scene_dir, ("recording", "lanes"))
 
 
 def scenes_of_split(scenario_dir: Path, recordings: tuple[int, ...]) -> list[Path]:
@@ -216,7 +207,7 @@ def scenes_of_split(scenario_dir: Path, recordings: tuple[int, ...]) -> list[Pat
         raise ScenarioError(
             f"{scenario_dir}: no converted scenarios; run `highd2sumo convert` (or `make convert-highd`) first"
         )
-    found = sorted(p.parent for p in scenario_dir.glob("*/manifest.json"))
+    found = sorted(p.parent for p in scenario_dir.glob(f"*/{scenario_format.MANIFEST_FILE}"))
     chosen = [p for p in found if int(_manifest(p)["recording"]) in set(recordings)]
     if not chosen:
         raise ScenarioError(

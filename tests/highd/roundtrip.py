@@ -8,13 +8,12 @@ the source CSV read independently with plain pandas: positions and speeds within
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from highd2sumo import schema
+from highd2sumo import scenario_format, schema
 from highd2sumo.roadframe import RoadFrame
 
 TOL = 0.01
@@ -37,12 +36,11 @@ def reference_labels(lane: np.ndarray, frame_rate: float = 25.0, horizon: float 
 
 def check_round_trip(highd_root: Path, out: Path, max_label_vehicles: int | None = None) -> dict:
     """Assert that every scenario in ``out/index.json`` reproduces its source; return counts."""
-    index = json.loads((Path(out) / "index.json").read_text())
     checked = {"scenarios": 0, "rows": 0, "lane_changes": 0}
     sources: dict[int, tuple[pd.DataFrame, pd.DataFrame]] = {}
-    for entry in index["scenarios"]:
+    for entry in scenario_format.read_index(out):
         folder = Path(out) / entry["name"]
-        manifest = json.loads((folder / "manifest.json").read_text())
+        manifest = scenario_format.read_manifest(folder)
         rec, d = manifest["recording"], manifest["direction"]
         if rec not in sources:
             f = schema.recording_files(highd_root, rec)
