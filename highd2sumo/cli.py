@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from highd2sumo.errors import HighDFormatError, ScenarioError
+from highd2sumo.errors import DatasetFormatError, ScenarioError
 
 
 def _recordings(text: str) -> list[int]:
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             from highd2sumo.stats import run
         return int(run(args) or 0)
-    except (HighDFormatError, ScenarioError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+    except (DatasetFormatError, ScenarioError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
         print(f"highd2sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

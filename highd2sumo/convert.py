@@ -1,4 +1,4 @@
-"""HighD recordings -> SUMO scenarios (docs/formats.md, "A converted scenario").
+"""Dataset recordings (HighD by default) -> SUMO scenarios (docs/formats.md, "A converted scenario").
 
 ``convert(highd_root, out, ...)`` writes one folder per recording and driving direction,
 ``OUT/NN-dD/``, then ``OUT/index.json`` and ``OUT/conversion-report.json``. A run is all
@@ -22,10 +22,9 @@ from pathlib import Path
 
 import highd2sumo
 import sumo_net
-from highd2sumo import schema
 from highd2sumo.atomic import atomic_dir, atomic_file
-from highd2sumo.errors import HighDFormatError
-from highd2sumo.readers.highd import carriageways, read_meta, read_recording, road_table
+from highd2sumo.errors import DatasetFormatError
+from highd2sumo.readers import highd
 from highd2sumo.roadframe import RoadTable
 from highd2sumo.scenario_format import (
     MANIFEST_FILE,
@@ -83,8 +82,8 @@ def build_scenario(table: RoadTable, folder: Path, sources: dict[str, str]) -> d
     return index_entry(scenario_name(table.recording, table.direction), manifest)
 
 
-def _build_highd(rec, direction: int, folder: Path, sources: dict[str, str]) -> dict:
-    return build_scenario(road_table(rec, direction), folder, sources)
+def _build(reader, rec, direction: int, folder: Path, sources: dict[str, str]) -> dict:
+    return build_scenario(reader.road_table(rec, direction), folder, sources)
 
 
 # --------------------------------------------------------------------------- a run
@@ -109,26 +108,24 @@ def _plan(directions: dict[int, tuple[int, int]], recording: int, two_lane: str,
     return todo
 
 
-def _source_hashes(rec_files: dict[str, Path]) -> dict[str, str]:
-    return {p.name: sha256(p) for k, p in rec_files.items() if k != "highway"}
+def _source_hashes(files: list[Path]) -> dict[str, str]:
+    return {p.name: sha256(p) for p in files}
 
 
 def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid: bool = False,
-            two_lane: str = "convert", progress: bool = False) -> Report:
-    """Convert recordings of a HighD root into scenarios under ``out``; see the module docstring.
+            two_lane: str = "convert", progress: bool = False, reader=highd) -> Report:
+    """Convert recordings of a dataset root into scenarios under ``out``; see the module docstring.
 
-    Raises HighDFormatError (invalid input, unless ``skip_invalid``), FileExistsError (a
-    scenario from other sources without ``force``), NotADirectoryError / FileNotFoundError.
-    On any error nothing of this run is left in ``out``.
+    ``reader``: the dataset's reader module (``highd2sumo.readers.highd``; the functions
+    ``recordings``, ``source_files``, ``carriageways``, ``read_recording``, ``road_table``).
+    Raises the reader's DatasetFormatError (invalid input, unless ``skip_invalid``),
+    FileExistsError (a scenario from other sources without ``force``), NotADirectoryError /
+    FileNotFoundError. On any error nothing of this run is left in ``out``.
     """
     root, out = Path(highd_root), Path(out)
     if two_lane not in TWO_LANE_CHOICES:
         raise ValueError(f"two_lane must be one of {TWO_LANE_CHOICES}, got {two_lane!r}")
-    if not (root / "data").is_dir():
-        raise NotADirectoryError(f"{root}: no data/ folder; expected a HighD root holding data/NN_tracks.csv")
-    recs = list(dict.fromkeys(recordings)) if recordings else schema.list_recordings(root)
-    if not recs:
-        raise FileNotFoundError(f"{root / 'data'}: no NN_tracks.csv files found")
+    recs = reader.recordings(root, recordings)
     created = [p for p in [out, *out.parents] if not p.exists()]
     report = Report()
     try:
@@ -140,11 +137,10 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
                 it = tqdm(recs, desc="convert", unit="rec")
             for r in it:
                 try:
-                    meta, tracks_meta = read_meta(root, r)
-                    todo = _plan(carriageways(meta, tracks_meta), r, two_lane, report)
+                    todo = _plan(reader.carriageways(root, r), r, two_lane, report)
                     # hash in a thread (hashlib releases the GIL) while the tracks are read,
                     # unless an existing scenario needs the hashes first
-                    hashing = pool.submit(_source_hashes, schema.recording_files(root, r))
+                    hashing = pool.submit(_source_hashes, reader.source_files(root, r))
                     build = []
                     for d in todo:
                         name = scenario_name(r, d)
@@ -163,9 +159,9 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
                         build.append(d)
                     if not build:
                         continue
-                    rec = read_recording(root, r)
+                    rec = reader.read_recording(root, r)
                     sources = hashing.result()
-                except HighDFormatError as exc:
+                except DatasetFormatError as exc:
                     if not skip_invalid:
                         raise
                     report.skipped = [s for s in report.skipped if s["recording"] != r]
@@ -176,7 +172,7 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
                 for d in build:
                     tmp = stack.enter_context(atomic_dir(out / scenario_name(r, d), force=True))
                     os.chmod(tmp, 0o755)  # mkdtemp makes it private
-                    jobs.append(pool.submit(_build_highd, rec, d, tmp, sources))
+                    jobs.append(pool.submit(_build, reader, rec, d, tmp, sources))
                 for d, job in zip(build, jobs, strict=True):
                     job.result()
                     report.converted.append(scenario_name(r, d))

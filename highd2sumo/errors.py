@@ -5,7 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
-class HighDFormatError(ValueError):
+class DatasetFormatError(ValueError):
+    """A source file of a dataset that does not match its format (every reader's errors are one)."""
+
+
+class HighDFormatError(DatasetFormatError):
     """A HighD-format file that does not match the format.
 
     ``str(err)`` reads ``FILE: column 'C', row R (track T): PROBLEM; expected EXPECTED``

@@ -453,8 +453,29 @@ def read_recording(root: str | Path, recording: int) -> Recording:
     return Recording(recording=recording, tracks=tracks, tracks_meta=_meta_frame(m, classes), meta=meta, files=files)
 
 
-def carriageways(meta: dict, tracks_meta: dict[str, np.ndarray]) -> dict[int, tuple[int, int]]:
-    """Lanes and vehicles of each driving direction, from :func:`read_meta`'s tables."""
+# --------------------------------------------------------------------------- the reader interface
+# (what highd2sumo.convert.convert calls; docs/formats.md, "A new dataset")
+
+
+def recordings(root: str | Path, wanted: list[int] | None = None) -> list[int]:
+    """The recordings to convert: ``wanted`` (each once) or every one found under ``root``."""
+    root = Path(root)
+    if not (root / "data").is_dir():
+        raise NotADirectoryError(f"{root}: no data/ folder; expected a HighD root holding data/NN_tracks.csv")
+    recs = list(dict.fromkeys(wanted)) if wanted else schema.list_recordings(root)
+    if not recs:
+        raise FileNotFoundError(f"{root / 'data'}: no NN_tracks.csv files found")
+    return recs
+
+
+def source_files(root: str | Path, recording: int) -> list[Path]:
+    """The files a recording's scenarios are made from (hashed into their manifests)."""
+    return [p for k, p in schema.recording_files(Path(root), recording).items() if k != "highway"]
+
+
+def carriageways(root: str | Path, recording: int) -> dict[int, tuple[int, int]]:
+    """Lanes and vehicles of each driving direction, from the meta files alone (cheap)."""
+    meta, tracks_meta = read_meta(root, recording)
     return {d: (len(meta["upperLaneMarkings" if d == 1 else "lowerLaneMarkings"]) - 1,
                 int((tracks_meta["drivingDirection"] == d).sum())) for d in (1, 2)}
 
