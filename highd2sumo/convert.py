@@ -23,13 +23,13 @@ from pathlib import Path
 import highd2sumo
 import sumo_net
 from highd2sumo.atomic import atomic_dir, atomic_file
-from highd2sumo.errors import DatasetFormatError
+from highd2sumo.errors import DatasetFormatError, ScenarioError
 from highd2sumo.readers import highd
 from highd2sumo.roadframe import RoadTable
 from highd2sumo.scenario_format import (
-    MANIFEST_FILE,
     SCENARIO_FILES,
     index_entry,
+    read_manifest,
     scenario_name,
     write_index,
     write_scenario,
@@ -64,13 +64,6 @@ def sha256(path: Path) -> str:
         while chunk := fh.read(1 << 22):
             h.update(chunk)
     return h.hexdigest()
-
-
-def _read_json(path: Path):
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
 
 
 # --------------------------------------------------------------------------- one scenario
@@ -146,7 +139,10 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
                         name = scenario_name(r, d)
                         target = out / name
                         if target.exists() and not force:
-                            old = _read_json(target / MANIFEST_FILE) or {}
+                            try:
+                                old = read_manifest(target)
+                            except ScenarioError:  # missing, unreadable or of another format: rebuilt with --force
+                                old = {}
                             sources = hashing.result()
                             complete = all((target / f).is_file() for f in SCENARIO_FILES)
                             if (complete and old.get("sources") == sources
