@@ -12,7 +12,7 @@ in wall-clock time and in CPU seconds (this process plus the env subprocesses): 
 with other jobs the CPU figure is the one that says what an idle machine would do.
 
 Scenarios: the synthetic default (``make convert-highd``) when it exists, else two recordings of
-crafted free-flowing traffic written to a temporary folder (tests/env/scenes.py), which has the
+crafted free-flowing traffic written to a temporary folder (pdrl.sim.scenes), which has the
 same 420 m stretch and so about the same episode length.
 """
 
@@ -45,7 +45,7 @@ def scenario_kwargs(cfg: TrainConfig, tmp: Path) -> dict:
             return {}
     except Exception:  # noqa: BLE001 - fall back to crafted traffic
         pass
-    from tests.env import scenes
+    from pdrl.sim import scenes
 
     for rec in (1, 2):
         scenes.write_scene(tmp, scenes.traffic(seed=rec, minutes=3.0), recording=rec, stretch=(0.0, 420.0))

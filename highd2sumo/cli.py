@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from highd2sumo.errors import HighDFormatError, ScenarioError
+from highd2sumo.errors import DatasetFormatError, ScenarioError
 
 
 def _recordings(text: str) -> list[int]:
@@ -77,13 +77,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "convert":
             from highd2sumo.convert import run
         elif args.command == "validate":
-            from highd2sumo.reader import run_validate as run
+            from highd2sumo.readers.highd import run_validate as run
         elif args.command == "synth":
             from highd2sumo.synth import run
         else:
             from highd2sumo.stats import run
         return int(run(args) or 0)
-    except (HighDFormatError, ScenarioError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+    except (DatasetFormatError, ScenarioError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
         print(f"highd2sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -12,7 +12,7 @@ from pdrl.experiments.sweep import TrainSpec, train_spec
 from pdrl.predictor.checkpoint import save_checkpoint
 from pdrl.predictor.model import AttentionCNN
 from pdrl.predictor.train import PredictorTrainConfig
-from tests.env import scenes
+from pdrl.sim import scenes
 
 EPISODES = 12
 TIMESTEPS = 200
