@@ -6,9 +6,12 @@ provider reads them (most steps nobody does)."""
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sumo_net import LANE_WIDTH
 
@@ -23,25 +26,26 @@ class Snapshot:
 
     time: float
     """Simulation time (s)."""
-    ids: np.ndarray
+    ids: NDArray[np.int64]
     """int64 (n,): HighD ids; the ego is EGO_ID."""
-    x: np.ndarray
+    x: NDArray[np.float64]
     """float64 (n,): front bumper (m)."""
-    y: np.ndarray
+    y: NDArray[np.float64]
     """float64 (n,): lateral centre (m, + left)."""
-    speed: np.ndarray
+    speed: NDArray[np.float64]
     """float64 (n,): longitudinal speed (m/s)."""
-    vy: np.ndarray
+    vy: NDArray[np.float64]
     """float64 (n,): lateral speed (m/s, + left)."""
-    length: np.ndarray
+    length: NDArray[np.float64]
     """float64 (n,) (m)."""
-    width: np.ndarray
+    width: NDArray[np.float64]
     """float64 (n,) (m)."""
-    lane: np.ndarray
+    lane: NDArray[np.int8]
     """int8 (n,): lane index of the centre, 0 = rightmost."""
 
 
-def stack_snapshots(ids: list, states: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def stack_snapshots(ids: list[NDArray[np.int64]], states: list[NDArray[np.float64]]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """Per-snapshot ids and (6, n) state matrices end to end: ids, start and state of
     :meth:`History.stacked`."""
     start = np.zeros(len(ids) + 1, dtype=np.int64)
@@ -69,7 +73,7 @@ class History:
     def snapshots(self) -> list[Snapshot]:
         return list(self._items)
 
-    def stacked(self, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def stacked(self, last: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
         """The newest ``last`` snapshots end to end: ids (int64 (N,)), start (int64 (S + 1,):
         snapshot s at rows ``start[s]:start[s + 1]``, oldest first), state (float64 (6, N): x, y,
         speed, vy, length, width) and lane (int64 (N,))."""
@@ -90,16 +94,23 @@ class History:
 
 
 
-def lane_index(y: np.ndarray, lanes: int) -> np.ndarray:
+def lane_index(y: NDArray[np.float64], lanes: int) -> NDArray[np.int8]:
     """int8 lane index of lateral centres (m), clipped to the road: the snapshots' ``lane``."""
     return np.clip(y // LANE_WIDTH, 0, lanes - 1).astype(np.int8)
+
+
+Assembler = Callable[[], tuple[NDArray[np.int64], NDArray[np.float64]]]
+"""A zero-argument function giving (ids, state) of a lazily pushed snapshot."""
+_Raw = list[Any]
+"""One stored snapshot, filled in as it is read: [time (float), ids (int64 (n,)) or None while lazy,
+state ((6, n) float64) or its Assembler while lazy or None for an appended Snapshot, Snapshot or None]."""
 
 
 class LazyHistory(History):
     def __init__(self, maxlen: int = 10, period: float = 0.2, lanes: int = 3) -> None:
         super().__init__(maxlen, period)
         self.lanes = lanes
-        self._raw: deque[list] = deque(maxlen=maxlen)
+        self._raw: deque[_Raw] = deque(maxlen=maxlen)
 
     def clear(self) -> None:
         self._raw.clear()
@@ -108,7 +119,7 @@ class LazyHistory(History):
         """``state``: (6, n) rows x, y, speed, vy, length, width (owned by the history from now on)."""
         self._raw.append([time, ids, state, None])
 
-    def push_lazy(self, time: float, arrays) -> None:
+    def push_lazy(self, time: float, arrays: Assembler) -> None:
         """Like :meth:`push` with ``arrays()`` -> (ids, state) called only when the snapshot is read."""
         self._raw.append([time, None, arrays, None])
 
@@ -116,24 +127,25 @@ class LazyHistory(History):
         self._raw.append([snap.time, snap.ids, None, snap])
 
     @staticmethod
-    def _assembled(item: list) -> list:
+    def _assembled(item: _Raw) -> _Raw:
         if item[1] is None:  # pushed lazily
             item[1], item[2] = item[2]()
         return item
 
     @staticmethod
-    def _build(item: list, lanes: int) -> Snapshot:
+    def _build(item: _Raw, lanes: int) -> Snapshot:
         if item[3] is None:
             time, ids, m, _ = LazyHistory._assembled(item)
             x, y, speed, vy, length, width = m
             item[3] = Snapshot(time=time, ids=ids, x=x, y=y, speed=speed, vy=vy, length=length, width=width,
                                lane=lane_index(y, lanes))
-        return item[3]
+        snap: Snapshot = item[3]
+        return snap
 
     def snapshots(self) -> list[Snapshot]:
         return [self._build(it, self.lanes) for it in self._raw]
 
-    def stacked(self, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def stacked(self, last: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
         items = list(self._raw)[-last:] if last > 0 else []
         if any(it[1] is not None and it[2] is None for it in items):  # appended Snapshots
             return super().stacked(last)

@@ -11,9 +11,11 @@ import json
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pyarrow.parquet as pq
+from numpy.typing import NDArray
 
 from highd2sumo.errors import ScenarioError
 
@@ -21,6 +23,8 @@ MANOEUVRES = ("LK", "RLC", "LLC")
 """Codes 0, 1, 2 of ``Scenario.manoeuvre``, in the order of pdrl.sim.intention.FEATURE_NAMES."""
 TRAJ_COLUMNS = ("frame", "id", "x", "y", "speed", "vy", "lane", "manoeuvre", "ttlc", "class", "length", "width")
 VEH_COLUMNS = ("id", "class", "length", "width", "first_frame", "last_frame", "x_first", "x_last", "lane_first")
+_G = TypeVar("_G", bound=np.generic)
+
 MANIFEST_KEYS = ("lanes", "first_frame", "last_frame", "stretch", "recording", "direction", "step_length")
 
 
@@ -38,34 +42,34 @@ class Scenario:
     stretch: tuple[float, float]
     """[x_min, x_max] of front bumpers seen (m)."""
     # per row (trajectories.parquet)
-    frame: np.ndarray
-    vidx: np.ndarray
+    frame: NDArray[np.int32]
+    vidx: NDArray[np.int32]
     """int32: row -> index into the vehicle arrays."""
-    x: np.ndarray
-    y: np.ndarray
-    speed: np.ndarray
-    vy: np.ndarray
-    lane: np.ndarray
-    manoeuvre: np.ndarray
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    vy: NDArray[np.float64]
+    lane: NDArray[np.int8]
+    manoeuvre: NDArray[np.int8]
     """int8 codes into MANOEUVRES."""
-    ttlc: np.ndarray
-    offsets: np.ndarray
+    ttlc: NDArray[np.float32]
+    offsets: NDArray[np.int64]
     """int64 (num_frames + 1,): rows of frame f are offsets[f - first_frame] : offsets[f - first_frame + 1]."""
     # per vehicle (vehicles.parquet)
-    ids: np.ndarray
+    ids: NDArray[np.int64]
     """int64 HighD ids."""
-    is_car: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    v_first_frame: np.ndarray
-    v_last_frame: np.ndarray
-    x_first: np.ndarray
-    x_last: np.ndarray
-    lane_first: np.ndarray
-    speed_first: np.ndarray
-    speed_max: np.ndarray
+    is_car: NDArray[np.bool_]
+    length: NDArray[np.float64]
+    width: NDArray[np.float64]
+    v_first_frame: NDArray[np.int64]
+    v_last_frame: NDArray[np.int64]
+    x_first: NDArray[np.float64]
+    x_last: NDArray[np.float64]
+    lane_first: NDArray[np.int64]
+    speed_first: NDArray[np.float64]
+    speed_max: NDArray[np.float64]
     """Largest recorded speed (m/s): the desired speed in reactive traffic."""
-    angle: np.ndarray
+    angle: NDArray[np.float64]
     """per row: SUMO heading (deg, 90 = +x) from (speed, vy)."""
     sids: tuple[str, ...]
     """per vehicle: the SUMO vehicle id (the HighD id as text)."""
@@ -90,7 +94,7 @@ def _fail(file: Path, problem: str, column: str | None = None) -> ScenarioError:
     return ScenarioError(f"{file}:{where} {problem}")
 
 
-def _read(file: Path, columns: tuple[str, ...]):
+def _read(file: Path, columns: tuple[str, ...]) -> pq.Table:
     if not file.exists():
         raise _fail(file, "missing; expected a converted scenario folder (docs/formats.md)")
     table = pq.read_table(file)
@@ -100,7 +104,7 @@ def _read(file: Path, columns: tuple[str, ...]):
     return table
 
 
-def _codes(table, file: Path) -> np.ndarray:
+def _codes(table: pq.Table, file: Path) -> NDArray[np.int8]:
     col = table.column("manoeuvre").combine_chunks()
     import pyarrow as pa
     import pyarrow.compute as pc
@@ -142,8 +146,9 @@ def load_scenario(path: str | Path) -> Scenario:
     if len(ids) and np.any(np.diff(ids) == 0):
         raise _fail(vfile, "duplicate ids", "id")
 
-    def vcol(name, dtype):
-        return v.column(name).to_numpy(zero_copy_only=False).astype(dtype)[order]
+    def vcol(name: str, dtype: type[_G]) -> NDArray[_G]:
+        col: NDArray[_G] = v.column(name).to_numpy(zero_copy_only=False).astype(dtype)[order]
+        return col
 
     first, last = int(manifest["first_frame"]), int(manifest["last_frame"])
     frame = t.column("frame").to_numpy().astype(np.int32)
@@ -198,14 +203,14 @@ def load_scenario(path: str | Path) -> Scenario:
     )
 
 
-def _first_rows(vidx: np.ndarray, n: int) -> np.ndarray:
+def _first_rows(vidx: NDArray[np.int32], n: int) -> NDArray[np.int64]:
     """Row of each vehicle's first frame (rows are frame-ordered, so the smallest row)."""
     first = np.full(n, len(vidx), dtype=np.int64)
     np.minimum.at(first, vidx, np.arange(len(vidx)))
     return np.minimum(first, len(vidx) - 1)
 
 
-def ego_candidates(scn: Scenario, margin: float) -> np.ndarray:
+def ego_candidates(scn: Scenario, margin: float) -> NDArray[np.intp]:
     """Vehicle indices that can be the ego: cars seen from within ``margin`` (m) of the stretch start
     to within ``margin`` of its end."""
     lo, hi = scn.stretch
@@ -235,7 +240,7 @@ def read_index(scenario_dir: str | Path) -> list[IndexEntry]:
     items = raw["scenarios"] if isinstance(raw, dict) and "scenarios" in raw else raw
     if not isinstance(items, list):
         raise ScenarioError(f"{f}: expected a list of scenarios (or {{'scenarios': [...]}})")
-    out = []
+    out: list[IndexEntry] = []
     for i, it in enumerate(items):
         try:
             out.append(IndexEntry(str(it["name"]), int(it["recording"]), int(it["direction"]), d / str(it["name"])))

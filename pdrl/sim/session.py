@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import functools
 import os
+from collections.abc import Callable
+from typing import Protocol
 
 import sumo_net
 
@@ -35,6 +37,64 @@ SUMO_OPTIONS = (
 )
 
 
+# ---- the part of the SUMO API (libsumo or traci, both untyped) this package calls ------------------
+class VehicleAPI(Protocol):
+    def add(self, vehID: str, routeID: str, typeID: str = ..., depart: str | None = ..., departLane: str = ...,
+            departPos: str = ..., departSpeed: str = ...) -> None: ...
+    def remove(self, vehID: str) -> None: ...
+    def moveToXY(self, vehID: str, edgeID: str, laneIndex: int, x: float, y: float, angle: float = ...,
+                 keepRoute: int = ..., matchThreshold: float = ...) -> None: ...
+    def setSpeed(self, vehID: str, speed: float) -> None: ...
+    def setMaxSpeed(self, vehID: str, speed: float) -> None: ...
+    def setLength(self, vehID: str, length: float) -> None: ...
+    def setWidth(self, vehID: str, width: float) -> None: ...
+    def setSpeedMode(self, vehID: str, speedMode: int) -> None: ...
+    def setLaneChangeMode(self, vehID: str, laneChangeMode: int) -> None: ...
+    def getPosition(self, vehID: str) -> tuple[float, float]: ...
+    def getSpeed(self, vehID: str) -> float: ...
+    def getLateralSpeed(self, vehID: str) -> float: ...
+
+
+class VehicleTypeAPI(Protocol):
+    def copy(self, origTypeID: str, newTypeID: str) -> None: ...
+    def setColor(self, typeID: str, color: tuple[int, int, int, int]) -> None: ...
+    def setSpeedFactor(self, typeID: str, factor: float) -> None: ...
+    def setSpeedDeviation(self, typeID: str, deviation: float) -> None: ...
+    def setImperfection(self, typeID: str, imperfection: float) -> None: ...
+    def setVehicleClass(self, typeID: str, clazz: str) -> None: ...
+
+
+class RouteAPI(Protocol):
+    def add(self, routeID: str, edges: list[str]) -> None: ...
+
+
+class SimulationAPI(Protocol):
+    def getTime(self) -> float: ...
+    def load(self, args: list[str]) -> None: ...
+    def getDepartedIDList(self) -> tuple[str, ...]: ...
+    def getArrivedIDList(self) -> tuple[str, ...]: ...
+
+
+class SumoAPI(Protocol):
+    """The libsumo / traci module as this package uses it."""
+
+    vehicle: VehicleAPI
+    vehicletype: VehicleTypeAPI
+    route: RouteAPI
+    simulation: SimulationAPI
+
+    def simulationStep(self, step: float = ...) -> None: ...
+    def close(self) -> None: ...
+
+
+MoveToXY = Callable[[str, str, int, float, float, float, int, float], None]
+"""vehicle.moveToXY(id, edge, lane, x, y, angle, keepRoute, matchThreshold)."""
+SetSpeed = Callable[[str, float], None]
+Step = Callable[[], None]
+GetPosition = Callable[[str], tuple[float, float]]
+GetFloat = Callable[[str], float]
+
+
 def sumo_binary(gui: bool = False) -> str:
     """The pinned sumo (or sumo-gui) of the eclipse-sumo wheel; no SUMO_HOME needed."""
     import sumo  # the wheel; sets SUMO_HOME for child processes
@@ -51,10 +111,10 @@ class Session:
     def __init__(self, backend: str = "libsumo", gui: bool = False) -> None:
         self.backend = backend
         self.gui = gui
-        self.api = None
+        self.api: SumoAPI | None = None
         self.owner: object | None = None
         """The env that loaded the current simulation."""
-        self.key: tuple | None = None
+        self.key: tuple[int, tuple[str, ...]] | None = None
         """(lanes, extra options) of the loaded simulation."""
         self.added: set[str] = set()
         """Vehicles added since the last (soft) reset."""
@@ -69,7 +129,8 @@ class Session:
         return ["-n", str(sumo_net.net_path(lanes)), "--begin", repr(float(begin)), "--seed", str(int(seed)),
                 *SUMO_OPTIONS, *extra]
 
-    def fresh(self, lanes: int, seed: int, extra: tuple[str, ...] = (), owner: object = None):
+    def fresh(self, lanes: int, seed: int, extra: tuple[str, ...] = (),
+              owner: object = None) -> tuple[SumoAPI, float, bool]:
         """An empty simulation of the ``lanes``-lane network: (api, SUMO time now, loaded?).
 
         ``loaded`` is True after a ``simulation.load`` (routes and types must be defined again)."""
@@ -93,18 +154,19 @@ class Session:
         self.key = key
         return api, api.simulation.getTime(), True
 
-    def load(self, lanes: int, begin: float, seed: int, extra: tuple[str, ...] = (), owner: object = None):
+    def load(self, lanes: int, begin: float, seed: int, extra: tuple[str, ...] = (), owner: object = None) -> SumoAPI:
         """A fresh simulation of the ``lanes``-lane network at time ``begin``; returns the API module."""
         args = self.args(lanes, begin, seed, extra)
+        api = self.api
         try:
-            if self.api is None:
-                self._start(args)
+            if api is None:
+                api = self._start(args)
             else:
-                self.api.simulation.load(args)
+                api.simulation.load(args)
         except Exception as exc:  # noqa: BLE001 - anything from SUMO: restart once, then give up clearly
             self.close()
             try:
-                self._start(args)
+                api = self._start(args)
             except Exception as exc2:
                 self.close()
                 raise SimulationError(f"SUMO failed to start with {args}: {exc2} (first error: {exc})") from exc2
@@ -112,21 +174,25 @@ class Session:
         self.added.clear()
         self.key = None
         self.loads += 1
-        return self.api
+        return api
 
-    def _start(self, args: list[str]) -> None:
+    def _start(self, args: list[str]) -> SumoAPI:
+        """Start SUMO; sets and returns ``self.api``."""
+        api: SumoAPI
         if self.backend == "libsumo":
             import libsumo
 
             libsumo.start([sumo_binary(False), *args])
-            self.api = libsumo
+            api = libsumo
         elif self.backend == "traci":
             import traci
 
             traci.start([sumo_binary(self.gui), *args, *(("--start", "--quit-on-end") if self.gui else ())])
-            self.api = traci
+            api = traci
         else:
             raise ValueError(f"backend must be 'libsumo' or 'traci', got {self.backend!r}")
+        self.api = api
+        return api
 
     def close(self) -> None:
         api, self.api, self.owner, self.key = self.api, None, None, None
@@ -138,7 +204,7 @@ class Session:
                 pass
 
 
-def raw_calls(api):
+def raw_calls(api: SumoAPI) -> tuple[MoveToXY, SetSpeed, Step]:
     """(moveToXY, setSpeed, simulationStep) with libsumo's thin Python wrappers skipped (the hot loop
     calls them ~50 times per step); the API's own functions for traci."""
     raw = getattr(getattr(api, "libsumo", None), "_libsumo", None)
@@ -147,7 +213,7 @@ def raw_calls(api):
     return raw.vehicle_moveToXY, raw.vehicle_setSpeed, functools.partial(raw.simulation_step, 0.0)
 
 
-def raw_getters(api):
+def raw_getters(api: SumoAPI) -> tuple[GetPosition, GetFloat, GetFloat]:
     """(getPosition, getSpeed, getLateralSpeed) of a vehicle, libsumo's raw functions where available."""
     raw = getattr(getattr(api, "libsumo", None), "_libsumo", None)
     if raw is None:

@@ -15,17 +15,18 @@ from collections import deque
 from itertools import chain, repeat, starmap
 
 import numpy as np
+from numpy.typing import NDArray
 
 import sumo_net
 from pdrl.sim.scenario import Scenario
-from pdrl.sim.session import raw_calls, raw_getters
+from pdrl.sim.session import GetFloat, GetPosition, MoveToXY, SumoAPI, raw_calls, raw_getters
 
 ROUTE = "pdrl_route"
 TYPES = {"car": "pdrl_car", "truck": "pdrl_truck", "ego": "pdrl_ego"}
 _COLOURS = {"car": (160, 160, 160, 255), "truck": (110, 110, 140, 255), "ego": (220, 30, 30, 255)}
 
 
-def define_types(api, sigma0: bool = True) -> None:
+def define_types(api: SumoAPI, sigma0: bool = True) -> None:
     """Route and vTypes after every load (a load forgets them)."""
     api.route.add(ROUTE, [sumo_net.EDGE_ID])
     for kind, tid in TYPES.items():
@@ -59,18 +60,19 @@ _EDGE_SIGN = np.array([-1.0, 1.0, -1.0, 1.0])[:, None]
 """COLUMNS rows rear, centre, ylo, yhi from CMP columns -rear, centre, -ylo, yhi (negation is exact)."""
 
 
-def block(x, y, speed, vy, length, width) -> np.ndarray:
+def block(x: NDArray[np.float64], y: NDArray[np.float64], speed: NDArray[np.float64], vy: NDArray[np.float64],
+          length: NDArray[np.float64], width: NDArray[np.float64]) -> NDArray[np.float64]:
     half = 0.5 * width
     return np.stack((x, y, speed, vy, length, width, x - length, x - 0.5 * length, y - half, y + half))
 
 
-def cmp_block(b: np.ndarray) -> np.ndarray:
+def cmp_block(b: NDArray[np.float64]) -> NDArray[np.float64]:
     """The (n, 7) CMP block of a state block (rows as in COLUMNS)."""
     yhi, ylo = b[9], -b[8]
     return np.stack((yhi, ylo, b[0], -b[6], b[7], yhi, ylo), axis=1)
 
 
-def cmp_offsets(length: np.ndarray, width: np.ndarray) -> np.ndarray:
+def cmp_offsets(length: NDArray[np.float64], width: NDArray[np.float64]) -> NDArray[np.float64]:
     """Offsets O with CMP = (x, y) @ _CMP_XY + O, each column the same float operation as in :func:`block`
     (y + w/2; w/2 - y = -(y - w/2); x + 0; length - x = -(x - length); x + (-length/2))."""
     half = 0.5 * width
@@ -122,7 +124,7 @@ class Traffic:
         k = frame - self.frame0
         return slice(self._offs[k], self._offs[k + 1])
 
-    def _add(self, api, v: int, depart: str = "now", lane: int | None = None, pos: float | None = None,
+    def _add(self, api: SumoAPI, v: int, depart: str = "now", lane: int | None = None, pos: float | None = None,
              speed: float | None = None) -> None:
         sid = self.sid[v]
         self.added.add(sid)
@@ -148,12 +150,12 @@ class ReplayTraffic(Traffic):
         self.cmp = cmp_block(self.block)
         self._sid_obj = np.array(scn.sids, dtype=object)
         self._c0 = self._c1 = frame0  # frames [c0, c1) have their move tuples in self._moves
-        self._moves: list[tuple] = []
+        self._moves: list[tuple[str, str, int, float, float, float, int, float]] = []
         self._a = 0
 
-    def start(self, api, t0: float) -> None:
+    def start(self, api: SumoAPI, t0: float) -> None:
         """Add the vehicles present at frame0 and put them on their positions (the next step reaches frame0)."""
-        self.move = raw_calls(api)[0]
+        self.move: MoveToXY = raw_calls(api)[0]
         for v in self.vidx[self.rows(self.frame0)].tolist():
             self._add(api, v)
         self._move(self.frame0)
@@ -169,7 +171,7 @@ class ReplayTraffic(Traffic):
         k, base = frame - self.frame0, self._base
         deque(starmap(self.move, self._moves[self._offs[k] - base:self._offs[k + 1] - base]), 0)
 
-    def command(self, api, frame: int) -> None:
+    def command(self, api: SumoAPI, frame: int) -> None:
         """Before the step that reaches ``frame``: enter, leave, move."""
         while self._exit_f[self._ix] <= frame:
             api.vehicle.remove(self.sid[self.exit_v[self._ix]])
@@ -180,7 +182,7 @@ class ReplayTraffic(Traffic):
             self._ie += 1
         self._move(frame)
 
-    def state(self, api, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    def state(self, api: SumoAPI, frame: int) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
         """(vehicle indices (n,), CMP block (n, 7)) of the vehicles present after the step reaching ``frame``."""
         k = frame - self.frame0
         a, b = self._offs[k], self._offs[k + 1]
@@ -191,7 +193,7 @@ class ReplayTraffic(Traffic):
         """Speed (m/s) of row ``j`` of the last state."""
         return float(self.block[2, self._a + j])
 
-    def full(self, api, frame: int) -> np.ndarray:
+    def full(self, api: SumoAPI, frame: int) -> NDArray[np.float64]:
         """The state block (10, n), rows as in COLUMNS."""
         return self.block[:, self.rows(frame)]
 
@@ -221,8 +223,11 @@ class ReactiveTraffic(Traffic):
         self.xy = np.zeros(0)
         self._p = np.zeros((0, 7))
 
-    def start(self, api, t0: float) -> None:
+    def start(self, api: SumoAPI, t0: float) -> None:
         """Insert the vehicles present at frame0 with their state there (the next step reaches frame0)."""
+        self._pos: GetPosition
+        self._spd: GetFloat
+        self._lat: GetFloat
         self._pos, self._spd, self._lat = raw_getters(api)
         self._departed, self._arrived = api.simulation.getDepartedIDList, api.simulation.getArrivedIDList
         sl = self.rows(self.frame0)
@@ -230,15 +235,16 @@ class ReactiveTraffic(Traffic):
                                   self.speed[sl].tolist(), strict=True):
             self._insert(api, v, lane, x, sp)
 
-    def _insert(self, api, v: int, lane: int, x: float, speed: float) -> None:
+    def _insert(self, api: SumoAPI, v: int, lane: int, x: float, speed: float) -> None:
         self._add(api, v, "now", lane, sumo_net.lane_pos(x), speed)
         api.vehicle.setMaxSpeed(self.sid[v], max(float(self.scn.speed_max[v]), 1.0))
 
     def _lanes(self, sl: slice) -> list[int]:
         y = self.y[sl]
-        return np.clip((y // sumo_net.LANE_WIDTH).astype(int), 0, self.scn.lanes - 1).tolist()
+        lanes: list[int] = np.clip((y // sumo_net.LANE_WIDTH).astype(int), 0, self.scn.lanes - 1).tolist()
+        return lanes
 
-    def command(self, api, frame: int) -> None:
+    def command(self, api: SumoAPI, frame: int) -> None:
         """Before the step that reaches ``frame``: insert the vehicles recorded from ``frame`` on with
         their recorded first state (SUMO delays an insertion that is blocked)."""
         scn = self.scn
@@ -265,7 +271,7 @@ class ReactiveTraffic(Traffic):
         self._lw = np.stack((self._len, self._wid))
         self._off = self._off_all[v]
 
-    def state(self, api, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    def state(self, api: SumoAPI, frame: int) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
         """(vehicle indices (n,), CMP block (n, 7)) of the vehicles SUMO has on the road."""
         self._update(frame)
         n = len(self._args)
@@ -277,7 +283,7 @@ class ReactiveTraffic(Traffic):
     def speed_of(self, j: int) -> float:
         return self._spd(self.present[j])
 
-    def full(self, api, frame: int) -> np.ndarray:
+    def full(self, api: SumoAPI, frame: int) -> NDArray[np.float64]:
         """The state block (10, n), rows as in COLUMNS: positions and box edges from this step's reads
         (the same floats block() computes: -(w/2 - y) = y - w/2, -(length - x) = x - length), speeds
         read from SUMO now."""

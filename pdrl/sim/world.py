@@ -15,15 +15,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import partial
+from typing import NoReturn
 
 import numpy as np
+from numpy.typing import NDArray
 
 import sumo_net
 from pdrl.sim import geometry
 from pdrl.sim.history import EGO_ID, LazyHistory, Snapshot
 from pdrl.sim.idm import IDMParams, idm_accel
 from pdrl.sim.scenario import Scenario
-from pdrl.sim.session import STEP_LENGTH, Session, SimulationError, raw_calls
+from pdrl.sim.session import STEP_LENGTH, Session, SimulationError, SumoAPI, raw_calls
 from pdrl.sim.traffic import ROUTE, TYPES, ReactiveTraffic, ReplayTraffic, define_types, heading
 from sumo_net import LANE_WIDTH
 
@@ -70,7 +72,12 @@ class Contact:
     time: float
 
 
-def _assemble(all_ids: np.ndarray, vidx: np.ndarray, block: np.ndarray, ego: tuple) -> tuple[np.ndarray, np.ndarray]:
+EgoState = tuple[float, float, float, float, float, float]
+"""The ego's x, y, speed, vy, length, width."""
+
+
+def _assemble(all_ids: NDArray[np.int64], vidx: NDArray[np.int32], block: NDArray[np.float64], ego: EgoState
+              ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """(ids (n + 1,), state (6, n + 1)): the others' rows x, y, speed, vy, length, width, then the ego."""
     n = len(vidx)
     ids = np.empty(n + 1, dtype=np.int64)
@@ -92,7 +99,7 @@ class World:
         self.cut_in_window = cut_in_window
         self.reactive_lc_duration = reactive_lc_duration
         self.history = LazyHistory(maxlen=10, period=HISTORY_STEPS * DT)
-        self.api = None
+        self.api: SumoAPI | None = None
         self._thr = np.zeros(7)
         self._block: np.ndarray | None = None
         self._lead, self._lead_rear = -1, 0.0
@@ -121,7 +128,7 @@ class World:
         self.contact: Contact | None = None
         self._trace: list[tuple[np.ndarray, np.ndarray, float]] = []
         """Per step since frame0: (vehicle indices, CMP block, ego y), to date a contact's lateral overlap."""
-        self._span_y = None
+        self._span_y: float | None = None
         cls = ReplayTraffic if traffic == "replay" else ReactiveTraffic
         self.traffic = cls(scn, ego, self.frame0, self.frame_end, self.session.added)
         extra = ("--lanechange.duration", repr(self.reactive_lc_duration)) if traffic == "reactive" else ()
@@ -150,18 +157,25 @@ class World:
         self.history.lanes = self.lanes
         self._record()
 
-    def _fail(self, where: str, exc: Exception):
+    def _fail(self, where: str, exc: Exception) -> NoReturn:
         self.session.close()
         raise SimulationError(
             f"SUMO failed during {where} of {self.scn.path} (ego {int(self.scn.ids[self.ego])}, frame {self.frame}): "
             f"{type(exc).__name__}: {exc}; the session was closed, the next reset starts a fresh one") from exc
+
+    @property
+    def _sumo(self) -> SumoAPI:
+        """The API of the running session (set by reset)."""
+        if self.api is None:
+            raise SimulationError("no SUMO session: call reset()")
+        return self.api
 
     # ---- state of the others ---------------------------------------------------------------
     @property
     def o_block(self) -> np.ndarray:
         """(10, n) state of the other vehicles now, rows as pdrl.sim.traffic.COLUMNS (built when first read)."""
         if self._block is None:
-            self._block = self.traffic.full(self.api, self.frame)
+            self._block = self.traffic.full(self._sumo, self.frame)
         return self._block
 
     o_x = property(lambda self: self.o_block[0], doc="front bumper (m)")
@@ -222,7 +236,7 @@ class World:
             if self.time - lc.start >= lc.duration - 1e-9:
                 self.lc = None
         try:
-            self.traffic.command(self.api, frame)
+            self.traffic.command(self._sumo, frame)
             self._set_speed("ego", v)
             self._move("ego", "", -1, self.x, self.y, heading(v, self.vy), 2, 100.0)
             self._sim_step()
@@ -241,7 +255,7 @@ class World:
         overlap along the road (2-3: x > ego rear, rear < ego front) and the leader candidates (4-6:
         centre ahead of the ego's, box in the lanes the ego's box spans)."""
         self._block = None
-        self.o_vidx, p = self.traffic.state(self.api, self.frame)
+        self.o_vidx, p = self.traffic.state(self._sumo, self.frame)
         x, y = self.x, self.y
         thr = self._thr
         if y != self._span_y:  # the lateral thresholds change only during a lane change
@@ -282,12 +296,12 @@ class World:
         start = len(self._trace) - 1  # the current step, where it overlaps
         for k in range(len(self._trace) - 2, -1, -1):
             vidx, p, y = self._trace[k]
-            i = np.flatnonzero(vidx == v)
-            if not len(i):
+            found = np.flatnonzero(vidx == v)
+            if not len(found):
                 if self.frame0 + k < appeared:
                     return -np.inf
                 continue
-            i = int(i[0])
+            i = int(found[0])
             if p[i, 0] > y - half and p[i, 1] > -(y + half):
                 start = k
             else:
@@ -315,7 +329,7 @@ class World:
         return geometry.neighbours_boxes(self.x, self.ego_len, self.y, self.lanes, self.o_x, self.o_rear,
                                          self.o_centre, self.o_ylo, self.o_yhi, radar)
 
-    def _state(self) -> tuple:
+    def _state(self) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.float64], EgoState]:
         """What a snapshot is assembled from (none of it is written later)."""
         return (self.scn.ids, self.o_vidx, self.o_block, (self.x, self.y, self.v, self.vy, self.ego_len, self.ego_w))
 
