@@ -30,24 +30,33 @@ start), distance (m), mean_speed (m/s), lane_changes, action_ignored, action_mas
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any, SupportsFloat
+
 import numpy as np
 from gymnasium import Env, spaces
+from numpy.typing import NDArray
 
-from highd2sumo.splits import load_config
+from highd2sumo.splits import ScenarioConfig, load_config
 from pdrl.envs import observation
 from pdrl.envs.config import EnvConfig
 from pdrl.envs.providers import STATE_PROVIDER, make_provider
 from pdrl.envs.reward import reward, speed_shortfall
 from pdrl.paths import project_root
 from pdrl.sim.history import NO_VEHICLE
-from pdrl.sim.scenario import ego_candidates, load_scenario, read_index
+from pdrl.sim.intention import IntentionProvider
+from pdrl.sim.scenario import IndexEntry, Scenario, ego_candidates, load_scenario, read_index
 from pdrl.sim.session import STEP_LENGTH, get_session
 from pdrl.sim.world import World
 
 ACTIONS = ("keep", "left", "right")
 
+Obs = NDArray[np.float32]
+Action = int | np.integer[Any]
+"""An action index (0 keep, 1 left, 2 right): a Python int or a numpy integer (what SB3 passes)."""
 
-class HighwayEnv(Env):
+
+class HighwayEnv(Env[Obs, Action]):
     """Lane-change decisions in recorded traffic; see the module docstring and docs/env.md.
     The observation, index by index (``state="base"`` stops at index 30):
 
@@ -55,7 +64,7 @@ class HighwayEnv(Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs) -> None:
+    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any) -> None:
         if config is not None and kwargs:
             raise TypeError("pass either config=EnvConfig(...) or keyword options, not both")
         self.cfg = config if config is not None else EnvConfig.from_kwargs(**kwargs)
@@ -68,28 +77,36 @@ class HighwayEnv(Env):
         self.observation_space = spaces.Box(self._low, self._high, dtype=np.float32)
         self.action_space = spaces.Discrete(3)
         self.entries = self._entries()
-        self.provider = make_provider(STATE_PROVIDER[cfg.state], cfg.predictor_checkpoint)
+        self.provider: IntentionProvider = make_provider(STATE_PROVIDER[cfg.state], cfg.predictor_checkpoint)
         self.world: World | None = None
         self._seeded = False
         self._done = True
 
     # ---- scenarios -------------------------------------------------------------------------
-    def _entries(self):
+    def _entries(self) -> list[IndexEntry]:
         cfg = self.cfg
         root = project_root()
-        sc = None
+        sc: ScenarioConfig | None = None
         if cfg.recordings is None or cfg.scenario_dir is None:
             sc = load_config(cfg.scenario, base=root)
-        d = sc.scenario_dir if cfg.scenario_dir is None else (root / cfg.scenario_dir)
-        recs = cfg.recordings if cfg.recordings is not None else sc.split("drl", cfg.split)
+        if cfg.scenario_dir is None:
+            assert sc is not None  # loaded above
+            d = sc.scenario_dir
+        else:
+            d = root / cfg.scenario_dir
+        if cfg.recordings is None:
+            assert sc is not None  # loaded above
+            recs = sc.split("drl", cfg.split)
+        else:
+            recs = cfg.recordings
         entries = [e for e in read_index(d) if e.recording in recs]
         if not entries:
             raise ValueError(f"no scenario of recordings {list(recs)} in {d / 'index.json'} "
                              f"(split '{cfg.split}' of {cfg.scenario}); run `make convert-highd`?")
-        self.scenario_dir = d
+        self.scenario_dir: Path = d
         return entries
 
-    def scenario(self, name: str):
+    def scenario(self, name: str) -> Scenario:
         for e in self.entries:
             if e.name == name:
                 return load_scenario(e.path)
@@ -101,7 +118,7 @@ class HighwayEnv(Env):
         return [int(scn.ids[v]) for v in ego_candidates(scn, self.cfg.track_margin)]
 
     # ---- gymnasium API ---------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Obs, dict[str, Any]]:
         """``options``: ``scenario`` (a folder name such as "01-d2") and/or ``ego_id`` (a HighD id) to pick
         the episode instead of drawing it."""
         if seed is None and not self._seeded:
@@ -116,13 +133,14 @@ class HighwayEnv(Env):
         else:
             names = [e.name for e in self.entries]
         order = rng.permutation(len(names)) if len(names) > 1 else [0]
-        scn, cands = None, None
+        scn: Scenario | None = None
+        cands: NDArray[np.intp] | None = None
         for k in order:
             scn = self.scenario(names[k])
             cands = ego_candidates(scn, cfg.track_margin)
             if len(cands):
                 break
-        if cands is None or not len(cands):
+        if scn is None or cands is None or not len(cands):
             raise ValueError(f"no ego slot (a car crossing the whole stretch) in scenarios {names}")
         fixed = "ego_id" in options
         if fixed:
@@ -157,10 +175,16 @@ class HighwayEnv(Env):
         self.provider.reset(str(scn.path), sumo_seed)
         self._done = False
         self._last_ignored = False
-        self._end = None
+        self._end: str | None = None
         return self._obs(), self._info()
 
-    def step(self, action):
+    def live_world(self) -> World:
+        """The world of the current episode (a RuntimeError before the first reset or after close)."""
+        if self.world is None:
+            raise RuntimeError("no episode: call reset()")
+        return self.world
+
+    def step(self, action: Action) -> tuple[Obs, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._done or self.world is None:
             raise RuntimeError("step() after the episode ended: call reset()")
         if not (0 <= action < 3 if type(action) is int else self.action_space.contains(action)):
@@ -189,14 +213,14 @@ class HighwayEnv(Env):
         r = reward(cfg, started, goal and not collided, collided, shortfall)
         return self._obs(), r, terminated, truncated, self._info()
 
-    def action_masks(self) -> np.ndarray:
+    def action_masks(self) -> NDArray[np.bool_]:
         """Actions with an effect now: keep always; left/right when no change is under way and the lane exists."""
         w = self.world
         if w is None:
             return np.ones(3, dtype=bool)
         return np.array([True, w.can_change(1), w.can_change(-1)], dtype=bool)
 
-    def render(self):
+    def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array" or self.world is None:
             return None
         from pdrl.envs.render import draw
@@ -211,17 +235,17 @@ class HighwayEnv(Env):
         self._done = True
 
     # ---- helpers ---------------------------------------------------------------------------
-    def neighbour_ids(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def neighbour_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
         """(row in the world's arrays or -1, HighD id or NO_VEHICLE, gap) for the six slots."""
-        w = self.world
+        w = self.live_world()
         idx, gaps = w.neighbours(self.cfg.radar_range)
         ids = np.full(6, NO_VEHICLE, dtype=np.int64)
         have = idx >= 0
         ids[have] = self.scn.ids[w.o_vidx[idx[have]]]
         return idx, ids, gaps
 
-    def _obs(self) -> np.ndarray:
-        w, cfg = self.world, self.cfg
+    def _obs(self) -> Obs:
+        w, cfg = self.live_world(), self.cfg
         idx, ids, gaps = self.neighbour_ids()
         feats = None
         if self.with_intentions:
@@ -231,8 +255,8 @@ class HighwayEnv(Env):
         return observation.build(w, idx, gaps, self.x_goal, cfg.idm.v_desired, cfg.radar_range, feats,
                                  self._low, self._high)
 
-    def _info(self) -> dict:
-        w = self.world
+    def _info(self) -> dict[str, Any]:
+        w = self.live_world()
         c = w.contact
         elapsed = w.time - w.start_time
         dist = w.x - w.x_start
@@ -257,4 +281,4 @@ class HighwayEnv(Env):
         }
 
 
-HighwayEnv.__doc__ += observation.markdown_table(True).replace("\n", "\n    ") + "\n"
+HighwayEnv.__doc__ = (HighwayEnv.__doc__ or "") + observation.markdown_table(True).replace("\n", "\n    ") + "\n"

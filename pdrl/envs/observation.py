@@ -6,11 +6,17 @@ left_front, left_rear, own_front, own_rear, right_front, right_rear (left = lane
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import NDArray
 
 import sumo_net
 from pdrl.sim.geometry import SLOTS
 from pdrl.sim.intention import FEATURE_NAMES, HORIZON
+
+if TYPE_CHECKING:
+    from pdrl.sim.world import World
 
 LW = sumo_net.LANE_WIDTH
 
@@ -51,7 +57,7 @@ def layout(with_intentions: bool) -> list[tuple[str, str, str, str, float, float
     return rows
 
 
-def bounds(with_intentions: bool) -> tuple[np.ndarray, np.ndarray]:
+def bounds(with_intentions: bool) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     rows = layout(with_intentions)
     return (np.array([r[4] for r in rows], dtype=np.float32), np.array([r[5] for r in rows], dtype=np.float32))
 
@@ -59,8 +65,9 @@ def bounds(with_intentions: bool) -> tuple[np.ndarray, np.ndarray]:
 N_EGO, N_SLOT = len(EGO_FIELDS), len(SLOT_FIELDS)
 
 
-def build(world, idx: np.ndarray, gaps: np.ndarray, x_goal: float, v_ref: float, radar: float,
-          features: np.ndarray | None, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+def build(world: World, idx: NDArray[np.int64], gaps: NDArray[np.float64], x_goal: float, v_ref: float, radar: float,
+          features: NDArray[np.float32] | None, low: NDArray[np.float32], high: NDArray[np.float32]
+          ) -> NDArray[np.float32]:
     lanes = world.lanes
     lane = world.lane
     lc = world.lc

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pdrl.sim.history import NO_VEHICLE, History
-from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES
-from pdrl.sim.scenario import load_scenario
+from pdrl.sim.intention import EMPTY_FEATURES, HORIZON, N_FEATURES, IntentionProvider
+from pdrl.sim.scenario import Scenario, load_scenario
 
 
 class NoneProvider:
@@ -25,7 +27,7 @@ class NoneProvider:
     def reset(self, scenario_dir: str, seed: int | None = None) -> None:
         pass
 
-    def features(self, history: History, frame: int, target_ids: np.ndarray) -> np.ndarray:
+    def features(self, history: History, frame: int, target_ids: NDArray[np.int64]) -> NDArray[np.float32]:
         return np.tile(EMPTY_FEATURES, (len(target_ids), 1))
 
 
@@ -36,12 +38,12 @@ class GroundTruthProvider:
     name = "ground_truth"
 
     def __init__(self) -> None:
-        self.scn = None
+        self.scn: Scenario | None = None
 
     def reset(self, scenario_dir: str, seed: int | None = None) -> None:
         self.scn = load_scenario(scenario_dir)
 
-    def features(self, history: History, frame: int, target_ids: np.ndarray) -> np.ndarray:
+    def features(self, history: History, frame: int, target_ids: NDArray[np.int64]) -> NDArray[np.float32]:
         if self.scn is None:
             raise RuntimeError("GroundTruthProvider.features before reset()")
         if frame < 0:
@@ -62,7 +64,11 @@ class GroundTruthProvider:
         return out.astype(np.float32)
 
 
-def _predicted(checkpoint: str | None):
+class ProviderFactory(Protocol):
+    def __call__(self, checkpoint: str | None = None) -> IntentionProvider: ...
+
+
+def _predicted(checkpoint: str | None = None) -> IntentionProvider:
     if checkpoint is None:
         raise ValueError("state 'predicted' needs predictor_checkpoint=PATH (a trained TTLC predictor)")
     if not Path(checkpoint).exists():
@@ -75,17 +81,18 @@ def _predicted(checkpoint: str | None):
             f"which is not available here: {exc}") from exc
     # One torch thread: the env has its own process beside the learner's, and more threads
     # oversubscribe the cores (the OpenMP workers spin in the kernel between the tiny batches).
-    return mod.PredictedProvider(checkpoint, threads=1)
+    provider: IntentionProvider = mod.PredictedProvider(checkpoint, threads=1)
+    return provider
 
 
-PROVIDERS = {"none": lambda checkpoint=None: NoneProvider(),
+PROVIDERS: dict[str, ProviderFactory] = {"none": lambda checkpoint=None: NoneProvider(),
              "ground_truth": lambda checkpoint=None: GroundTruthProvider(),
              "predicted": _predicted}
 """Name -> factory(checkpoint)."""
 STATE_PROVIDER = {"base": "none", "ground_truth": "ground_truth", "predicted": "predicted"}
 
 
-def make_provider(name: str, checkpoint: str | None = None):
+def make_provider(name: str, checkpoint: str | None = None) -> IntentionProvider:
     if name not in PROVIDERS:
         raise ValueError(f"unknown intention provider {name!r}; known: {sorted(PROVIDERS)}")
     prov = PROVIDERS[name](checkpoint)

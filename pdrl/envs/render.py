@@ -12,11 +12,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pdrl.predictor import raster
 from sumo_net import LANE_WIDTH
+
+if TYPE_CHECKING:
+    from pdrl.envs.highway import HighwayEnv
 
 PX_X, PX_Y = 2.0, 6.0
 """Pixels per metre along and across the road."""
@@ -31,15 +36,25 @@ INTENT = np.array([[40, 200, 80], [250, 140, 20], [40, 120, 250]], np.float64)
 """Colours of P_LK, P_RLC, P_LLC."""
 
 
-def draw(env) -> np.ndarray:
+class _Frame(TypedDict):
+    """The picture's frame, as pdrl.predictor.raster's keyword arguments."""
+
+    x0: float
+    y0: float
+    px_per_m_x: float
+    px_per_m_y: float
+    shape: tuple[int, int]
+
+
+def draw(env: HighwayEnv) -> NDArray[np.uint8]:
     """(rows, cols, 3) uint8 picture of the env's current state."""
-    w, scn = env.world, env.scn
+    w, scn = env.live_world(), env.scn
     lanes = w.lanes
     x0 = scn.stretch[0] - MARGIN_X
     span = (scn.stretch[1] - scn.stretch[0]) + 2 * MARGIN_X
     y0 = lanes * LANE_WIDTH + MARGIN_Y
     shape = (int(round((lanes * LANE_WIDTH + 2 * MARGIN_Y) * PX_Y)), int(round(span * PX_X)))
-    kw = {"x0": x0, "y0": y0, "px_per_m_x": PX_X, "px_per_m_y": PX_Y, "shape": shape}
+    kw: _Frame = {"x0": x0, "y0": y0, "px_per_m_x": PX_X, "px_per_m_y": PX_Y, "shape": shape}
     img = np.empty((*shape, 3), np.uint8)
     img[:] = BACKGROUND
     road = raster.rasterize_boxes(x0 + span / 2, lanes * LANE_WIDTH / 2, span, lanes * LANE_WIDTH, **kw) > 0

@@ -10,13 +10,18 @@ worth a lane change. Zero when driving at the desired speed, so it cannot be far
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pdrl.envs.config import EnvConfig
+
 
 def speed_shortfall(v_mean: float, v_desired: float) -> float:
     """``max(0, 1 - v_mean / v_desired)``: the share of the desired speed not driven (0 at or above it)."""
     return max(0.0, 1.0 - v_mean / v_desired)
 
 
-def reward(cfg, lane_change_started: bool, reached_goal: bool, collided: bool, shortfall: float = 0.0) -> float:
+def reward(cfg: EnvConfig, lane_change_started: bool, reached_goal: bool, collided: bool, shortfall: float = 0.0) -> float:
     r = 0.0
     if lane_change_started:
         r += cfg.reward_lane_change

@@ -19,19 +19,39 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 
 from pdrl.sim.idm import idm_accel
 
+if TYPE_CHECKING:
+    from gymnasium import Env
+
+    from pdrl.envs.highway import HighwayEnv
+
 LF, LR, OF, OR, RF, RR = range(6)
+
+
+class Policy(Protocol):
+    name: str
+
+    def act(self, env: Env[Any, Any]) -> int:
+        """The action for the env's current state; ``env`` is a HighwayEnv, possibly wrapped."""
+        ...
+
+
+def _highway(env: Env[Any, Any]) -> HighwayEnv:
+    # the rule policies drive pdrl's HighwayEnv (through any wrappers); unwrapped is typed as a plain Env
+    return cast("HighwayEnv", env.unwrapped)
 
 
 class KeepLane:
     name = "keep"
 
-    def act(self, env) -> int:
+    def act(self, env: Env[Any, Any]) -> int:
         return 0
 
 
@@ -41,8 +61,8 @@ class RandomPolicy:
     def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def act(self, env) -> int:
-        valid = np.flatnonzero(env.unwrapped.action_masks())
+    def act(self, env: Env[Any, Any]) -> int:
+        valid = np.flatnonzero(_highway(env).action_masks())
         return int(self.rng.choice(valid))
 
 
@@ -64,24 +84,24 @@ class MOBIL:
     shows nothing upstream, so a fast follower can appear right behind."""
     name: str = "mobil"
 
-    def act(self, env) -> int:
-        env = env.unwrapped
-        mask = env.action_masks()
+    def act(self, env: Env[Any, Any]) -> int:
+        hw = _highway(env)
+        mask = hw.action_masks()
         if not (mask[1] or mask[2]):
             return 0
-        w, p = env.world, env.cfg.idm
-        if w.x - w.ego_len - env.scn.stretch[0] < self.blind_zone:
+        w, p = hw.live_world(), hw.cfg.idm
+        if w.x - w.ego_len - hw.scn.stretch[0] < self.blind_zone:
             return 0
-        idx, _, gaps = env.neighbour_ids()
+        idx, _, gaps = hw.neighbour_ids()
         x, ln, sp = w.o_x, w.o_len, w.o_speed
 
-        def acc(v, gap, v_lead):
+        def acc(v: float, gap: float | None, v_lead: float) -> float:
             return idm_accel(v, gap, v_lead, p) if gap is not None else idm_accel(v, None, 0.0, p)
 
-        def lead_of(slot):  # (gap to the ego, speed) of a front slot, or (None, 0)
+        def lead_of(slot: int) -> tuple[float | None, float]:  # (gap to the ego, speed) of a front slot, or (None, 0)
             return (None, 0.0) if idx[slot] < 0 else (float(gaps[slot]), float(sp[idx[slot]]))
 
-        def between(front, rear):  # gap from the rear slot's vehicle to the front slot's, or None
+        def between(front: int, rear: int) -> tuple[float | None, float]:  # gap from the rear slot's vehicle to the front slot's, or None
             if idx[front] < 0:
                 return None, 0.0
             return float(x[idx[front]] - ln[idx[front]] - x[idx[rear]]), float(sp[idx[front]])
@@ -120,10 +140,10 @@ class MOBIL:
         return best
 
 
-POLICIES = {"keep": KeepLane, "mobil": MOBIL, "random": RandomPolicy}
+POLICIES: dict[str, Callable[..., Policy]] = {"keep": KeepLane, "mobil": MOBIL, "random": RandomPolicy}
 
 
-def make_policy(name: str, seed: int = 0):
+def make_policy(name: str, seed: int = 0) -> Policy:
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; known: {sorted(POLICIES)}")
     return POLICIES[name](seed) if name == "random" else POLICIES[name]()
