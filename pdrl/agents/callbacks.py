@@ -15,13 +15,16 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from highd2sumo.atomic import atomic_dir, atomic_file
+
+if TYPE_CHECKING:
+    from pdrl.agents.dqn import PDRLDQN
 
 # keys of the env's info dict at the end of an episode (the env defines them; missing ones are blank)
 INFO_KEYS = ("collision", "at_fault", "lane_changes", "mean_speed", "distance")
@@ -104,7 +107,11 @@ def evaluate(model: Any, env: VecEnv, episodes: int, seed: int | None) -> dict[s
     if seed is not None:
         env.seed(seed)
     obs = env.reset()
-    scores, coll, fault, lcs, speeds = [], [], [], [], []
+    scores: list[float] = []
+    coll: list[float] = []
+    fault: list[float] = []
+    lcs: list[float] = []
+    speeds: list[float] = []
     while len(scores) < episodes:
         action, _ = model.predict(obs, deterministic=True)
         obs, _, dones, infos = env.step(action)
@@ -129,6 +136,9 @@ def evaluate(model: Any, env: VecEnv, episodes: int, seed: int | None) -> dict[s
 
 class RunCallback(BaseCallback):
     """Logs, progress bar, checkpoints, evaluation and the episode budget for one run directory."""
+
+    model: PDRLDQN
+    """The model being trained (set by SB3 when training starts; it reads the DQN's loss and epsilon)."""
 
     def __init__(
         self,
@@ -271,6 +281,8 @@ class RunCallback(BaseCallback):
             self.save_checkpoint()
 
     def run_evaluation(self) -> dict[str, float]:
+        if self.eval_env is None:
+            raise RuntimeError("RunCallback.run_evaluation needs an eval_env")
         res = evaluate(self.model, self.eval_env, self.eval_episodes, self.eval_seed)
         s = self.state
         better = (res["collisions_per_100"], -res["mean_score"]) < (s.best_collisions, -s.best_score)

@@ -55,7 +55,7 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser | Any, cls: type) ->
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
         tp, optional = _unwrap_optional(hints[f.name])
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             group = parser.add_argument_group(f"{f.name} options", docs.get(f.name) or (tp.__doc__ or "").strip())
             add_dataclass_arguments(group, tp)
             continue
@@ -86,7 +86,7 @@ def build_dataclass(cls: type, values: dict[str, Any]) -> Any:
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         tp, _ = _unwrap_optional(hints[f.name])
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             nested = values.get(f.name)
             kwargs[f.name] = nested if dataclasses.is_dataclass(nested) else build_dataclass(tp, values)
         elif f.name in values:
@@ -113,7 +113,7 @@ def from_dict(cls: type, data: dict[str, Any]) -> Any:
             continue
         tp, _ = _unwrap_optional(hints[f.name])
         v = data[f.name]
-        if dataclasses.is_dataclass(tp) and isinstance(v, dict):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp) and isinstance(v, dict):
             v = from_dict(tp, v)
         elif typing.get_origin(tp) is tuple and v is not None:
             v = tuple(v)

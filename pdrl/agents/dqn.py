@@ -89,7 +89,7 @@ class PDRLDQN(DQN):
             loss = loss_fn(current, target)
             losses.append(loss.item())
             self.policy.optimizer.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
         self._n_updates += gradient_steps
@@ -125,5 +125,7 @@ class PDRLDQN(DQN):
         with th.no_grad():
             if deterministic:
                 with mean_weights(self.q_net):
-                    return self.q_net(obs_t).cpu().numpy()
-            return self.q_net(obs_t).cpu().numpy()
+                    q: th.Tensor = self.q_net(obs_t)
+                    return q.cpu().numpy()
+            q = self.q_net(obs_t)
+            return q.cpu().numpy()

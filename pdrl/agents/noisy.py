@@ -23,6 +23,10 @@ from torch import nn
 class NoisyLinear(nn.Module):
     """Linear layer with learnt factorised Gaussian noise on weights and bias."""
 
+    eps_in: th.Tensor
+    eps_out: th.Tensor
+    """The current noise sample (buffers, registered in __init__)."""
+
     def __init__(self, in_features: int, out_features: int, sigma0: float = 0.5) -> None:
         super().__init__()
         self.in_features = in_features

@@ -17,7 +17,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.type_aliases import PyTorchObs
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
@@ -55,9 +55,11 @@ class QHead(nn.Module):
     def forward(self, features: th.Tensor) -> th.Tensor:
         h = self.trunk(features)
         if not self.dueling:
-            return self.out(h)
-        adv = self.advantage(h)
-        return self.value(h) + adv - adv.mean(dim=1, keepdim=True)
+            q: th.Tensor = self.out(h)
+            return q
+        adv: th.Tensor = self.advantage(h)
+        value: th.Tensor = self.value(h)
+        return value + adv - adv.mean(dim=1, keepdim=True)
 
 
 class PDRLQNetwork(QNetwork):
@@ -65,7 +67,7 @@ class PDRLQNetwork(QNetwork):
 
     def __init__(
         self,
-        observation_space: spaces.Space,
+        observation_space: spaces.Space[Any],
         action_space: spaces.Discrete,
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
@@ -80,13 +82,17 @@ class PDRLQNetwork(QNetwork):
             observation_space, action_space, features_extractor, features_dim, net_arch, activation_fn, normalize_images
         )
         self.dueling, self.noisy, self.sigma0 = dueling, noisy, sigma0
-        self.q_net = QHead(features_dim, int(action_space.n), self.net_arch, activation_fn, dueling, noisy, sigma0)
+        # SB3 declares q_net as nn.Sequential, but only ever calls it: any Module mapping features to Q-values fits
+        self.q_net = QHead(  # type: ignore[assignment]
+            features_dim, int(action_space.n), self.net_arch, activation_fn, dueling, noisy, sigma0)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         if deterministic and self.noisy:
             with mean_weights(self):
-                return self(observation).argmax(dim=1).reshape(-1)
-        return self(observation).argmax(dim=1).reshape(-1)
+                q: th.Tensor = self(observation)
+                return q.argmax(dim=1).reshape(-1)
+        q = self(observation)
+        return q.argmax(dim=1).reshape(-1)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -99,6 +105,10 @@ class PDRLPolicy(DQNPolicy):
 
     q_net: PDRLQNetwork
     q_net_target: PDRLQNetwork
+    target_snapshots: nn.ModuleList
+    """Averaged DQN's ring of K target networks (averaged_k > 1 only)."""
+    n_snapshots: th.Tensor
+    """Snapshots pushed so far (a buffer; averaged_k > 1 only)."""
 
     def __init__(
         self,
@@ -119,11 +129,12 @@ class PDRLPolicy(DQNPolicy):
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
         return PDRLQNetwork(**net_args, dueling=self.dueling, noisy=self.noisy, sigma0=self.sigma0).to(self.device)
 
-    def _build(self, lr_schedule: Any) -> None:
+    def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
         if self.averaged_k > 1:
-            self.target_snapshots = nn.ModuleList(self.make_q_net() for _ in range(self.averaged_k))
-            for net in self.target_snapshots:
+            nets = [self.make_q_net() for _ in range(self.averaged_k)]
+            self.target_snapshots = nn.ModuleList(nets)
+            for net in nets:
                 net.set_training_mode(False)
                 net.requires_grad_(False)
             self.register_buffer("n_snapshots", th.zeros((), dtype=th.long))
@@ -141,7 +152,8 @@ class PDRLPolicy(DQNPolicy):
     def target_q_values(self, obs: th.Tensor) -> th.Tensor:
         """Q-values of the target: the target network, or the mean over the filled snapshots."""
         if self.averaged_k == 1:
-            return self.q_net_target(obs)
+            q: th.Tensor = self.q_net_target(obs)
+            return q
         filled = min(int(self.n_snapshots), self.averaged_k)
         return th.stack([self.target_snapshots[i](obs) for i in range(filled)]).mean(dim=0)
 
