@@ -138,6 +138,8 @@ class AgentConfig:
     def variant_label(self) -> str:
         """Short name for run directories: the preset name, or the switches when overridden."""
         r = self.resolved()
+        # resolved() has filled every switch in from the preset
+        assert r.double is not None and r.dueling is not None and r.noisy is not None and r.averaged_k is not None
         if Variant(r.double, r.dueling, r.noisy, r.averaged_k) == preset(r.variant):
             return r.variant
         parts = [p for p, on in (("double", r.double), ("duelling", r.dueling), ("noisy", r.noisy)) if on]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from pdrl.sim.idm import IDMParams
 from pdrl.sim.session import STEP_LENGTH
@@ -121,7 +122,7 @@ class EnvConfig:
         return int(round(self.decision_period / STEP_LENGTH))
 
     @classmethod
-    def from_kwargs(cls, **kwargs) -> EnvConfig:
+    def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
         """Build from keyword arguments; unknown names get a clear message listing the fields."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(kwargs) - names)
