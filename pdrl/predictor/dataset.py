@@ -180,11 +180,11 @@ def state_vector(*, tx, ty, tspeed, tvy, tlane, lanes, owner, is_target, x, spee
     ok = ~np.asarray(is_target) & (adx <= RADAR_RANGE) & (np.abs(rel) <= 1)
     key = (owner * 6 + 2 * (1 - rel) + (dx < 0))[ok]
     adx, dv = adx[ok], dv[ok]
-    dist = np.full(B * 6, np.inf)
+    dist: np.ndarray = np.full(B * 6, np.inf)  # reshaped to (B, 6) below
     np.minimum.at(dist, key, adx)
     # the dv of the nearest: match each candidate against its slot's minimum (ties: the last)
     hit = adx == dist[key]
-    best = np.zeros(B * 6)
+    best: np.ndarray = np.zeros(B * 6)
     best[key[hit]] = dv[hit]
     dist, best = dist.reshape(B, 6), best.reshape(B, 6)
     present = np.isfinite(dist)
@@ -381,7 +381,8 @@ def load_split(
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **_to_arrays(ss))
+            # numpy's stub lets **kwds reach the allow_pickle: bool parameter
+            np.savez_compressed(fh, **_to_arrays(ss))  # type: ignore[arg-type]
     return ss
 
 

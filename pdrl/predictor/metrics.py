@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from pdrl.predictor.dataset import CLASSES, LK
@@ -90,14 +92,14 @@ def early_recognition(event: np.ndarray, ttlc: np.ndarray, correct: np.ndarray) 
 
 def summary(
     prob: np.ndarray, ttlc_pred: np.ndarray, label: np.ndarray, ttlc: np.ndarray, event: np.ndarray
-) -> dict:
+) -> dict[str, Any]:
     """All figures of one method on one split."""
     pred = prob.argmax(axis=1)
     cm = confusion(label, pred)
     pc = per_class(cm)
     lc = label != LK
     early, share, n_events = early_recognition(event[lc], ttlc[lc], (pred == label)[lc])
-    out = {
+    out: dict[str, Any] = {
         "samples": int(label.size),
         "accuracy": float((pred == label).mean()) if label.size else float("nan"),
         "f1_macro": float(pc["f1"].mean()),

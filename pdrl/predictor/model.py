@@ -217,6 +217,22 @@ class InferenceCNN(nn.Module):
     become one matrix product over the pooled map (a block-sparse weight: each quadrant's cells feed only its own 64 outputs),
     the classification and TTLC heads one more. No autograd state: every tensor is a buffer."""
 
+    # buffers registered in __init__ (w{i}, b{i} of the convolutions are read with getattr)
+    w_proj: torch.Tensor
+    b_proj: torch.Tensor
+    w_k: torch.Tensor
+    b_k: torch.Tensor
+    w_q: torch.Tensor
+    w_v: torch.Tensor
+    w_se: torch.Tensor
+    b_se: torch.Tensor
+    w_tr: torch.Tensor
+    b_tr: torch.Tensor
+    w_h: torch.Tensor
+    b_h: torch.Tensor
+    w_out: torch.Tensor
+    b_out: torch.Tensor
+
     def __init__(self, model: AttentionCNN) -> None:
         super().__init__()
         cfg = self.cfg = model.cfg
@@ -230,6 +246,7 @@ class InferenceCNN(nn.Module):
             convs = [m for m in model.features if isinstance(m, nn.Conv2d)]
             for i, cv in enumerate(convs):
                 self.register_buffer(f"w{i}", cv.weight.detach().clone())
+                assert cv.bias is not None  # the model's convolutions have biases
                 self.register_buffer(f"b{i}", cv.bias.detach().clone())
             self.conv_args = [(cv.stride, cv.padding) for cv in convs]
             qw = model.quad_w.detach().reshape(4, c2, pr, pc, d)
@@ -255,6 +272,7 @@ class InferenceCNN(nn.Module):
                 self.register_buffer("w_se", model.state_enc.weight.detach().T.contiguous())
                 self.register_buffer("b_se", model.state_enc.bias.detach().clone())
             hidden = model.hidden[0]
+            assert isinstance(hidden, nn.Linear)
             if cfg.track_cols:
                 self.register_buffer("w_tr", model.track.weight.detach().T.contiguous())
                 self.register_buffer("b_tr", model.track.bias.detach().clone())

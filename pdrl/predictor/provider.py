@@ -145,7 +145,7 @@ class _Head:
         self.state_enc = net.state_enc
 
     def __call__(
-        self, f: np.ndarray, state: np.ndarray | None, x: np.ndarray
+        self, f: np.ndarray, state: np.ndarray | None, x: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Feature map ``f``, state vector, and the raster ``x`` as (B, channels, rows, cols) (read by
         the track branch only)."""
@@ -169,6 +169,7 @@ class _Head:
         parts = [t, ctx]
         if self.track is not None:  # model.track_profiles
             a0, a1 = self.track
+            assert x is not None  # the caller passes the raster whenever there is a track branch
             m = x[:, :-1, :, a0:a1].sum(axis=3)
             m /= m.sum(axis=2, keepdims=True) + np.float32(1e-3)
             tr = m.reshape(B, -1) @ w["w_tr"]
