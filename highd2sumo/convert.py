@@ -17,6 +17,7 @@ import json
 import os
 import shutil
 import sys
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -280,7 +281,7 @@ def convert(highd_root, out, recordings=None, force: bool = False, skip_invalid:
     report = Report()
     try:
         with contextlib.ExitStack() as stack, ThreadPoolExecutor(2) as pool:
-            it = recs
+            it: Iterable[int] = recs
             if progress:
                 from tqdm import tqdm
 

@@ -277,7 +277,7 @@ def _validate_tracks(path: Path, t: dict[str, np.ndarray]) -> np.ndarray | None:
     in_order = bool(np.all((ids[1:] > ids[:-1]) | ((ids[1:] == ids[:-1]) & (frames[1:] > frames[:-1]))))
     order = None if in_order else np.lexsort((frames, ids))
     sid, sfr = (ids, frames) if in_order else (ids[order], frames[order])
-    line = (lambda i: i + 2) if in_order else (lambda i: int(order[i]) + 2)  # noqa: E731
+    line = (lambda i: i + 2) if order is None else (lambda i: int(order[i]) + 2)  # noqa: E731
     same = sid[1:] == sid[:-1]
     dup = same & (sfr[1:] == sfr[:-1])
     i = _first(dup)

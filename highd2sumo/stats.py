@@ -133,9 +133,9 @@ def recording_stats(root: Path, recording: int) -> RecordingStats:
     # bottom lane for direction 2
     right_lane = {1: 2, 2: len(upper) + len(lower)}
     info = meta.set_index("id")
-    cls = info["class"].reindex(tracks["id"]).to_numpy()
+    row_class = info["class"].reindex(tracks["id"]).to_numpy()
     direction = info["drivingDirection"].reindex(tracks["id"]).to_numpy()
-    is_truck = cls == "Truck"
+    is_truck = row_class == "Truck"
     right = np.where(direction == 1, right_lane[1], right_lane[2])
     st.truck_rows = int(is_truck.sum())
     st.truck_rows_right = int((is_truck & (tracks["laneId"].to_numpy() == right)).sum())

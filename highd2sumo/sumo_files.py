@@ -29,7 +29,7 @@ VCLASS = {"Car": "passenger", "Truck": "truck"}
 def lane_speed(lanes: int) -> float:
     """The speed limit (m/s) of the network's lanes."""
     root = ET.parse(sumo_net.net_path(lanes)).getroot()
-    return min(float(lane.get("speed")) for lane in root.iter("lane"))
+    return min(float(lane.attrib["speed"]) for lane in root.iter("lane"))
 
 
 def routes_xml(ids, classes, length, width, depart, lane, x, speed, lanes: int = 3) -> str:
