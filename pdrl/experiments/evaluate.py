@@ -19,7 +19,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
@@ -140,7 +140,7 @@ def episode_list(slots: pd.DataFrame, episodes: int | None, seed: int) -> list[E
     if n > total:
         recs = sorted(set(slots["recording"]))
         raise ValueError(f"asked for {n} episodes but recordings {recs} have only {total} ego slots")
-    picked = []
+    picked: list[Any] = []  # itertuples rows (fields named after the columns)
     while len(picked) < n:
         for q in queues:
             row = next(q, None)
@@ -359,7 +359,7 @@ def read_episodes(path: str | Path) -> pd.DataFrame:
     missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{p}: missing column(s) {missing}; expected {EPISODE_COLUMNS}")
-    return episodes_frame(df[EPISODE_COLUMNS].to_dict("records"))
+    return episodes_frame(cast("list[dict[str, Any]]", df[EPISODE_COLUMNS].to_dict("records")))  # str columns
 
 
 def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: EvalConfig | None = None,

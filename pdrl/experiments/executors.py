@@ -49,7 +49,8 @@ class WorkerPool:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         self.backend, self.address, self.progress = backend, address, progress
         self._pool: ProcessPoolExecutor | None = None
-        self._ray = None
+        self._ray: Any = None
+        """The ray module once imported (lazily: ray is optional)."""
         self._ray_started = False
 
     def __enter__(self) -> WorkerPool:

@@ -142,7 +142,8 @@ def _freeze(value: Any) -> Any:
 def _variant_label(cfg: Mapping[str, Any], flat: Mapping[str, Any], run_dir: Path) -> str:
     """The preset name, or for switches composed by hand (double + duelling ...) the label
     ``pdrl train`` put in the run directory's name (``env__label__state__sN__time``)."""
-    agent = cfg.get("agent") if isinstance(cfg.get("agent"), Mapping) else {}
+    raw_agent = cfg.get("agent")
+    agent = raw_agent if isinstance(raw_agent, Mapping) else {}
     composed = any(agent.get(k) is not None for k in ("double", "dueling", "noisy", "averaged_k"))
     parts = run_dir.name.split("__")
     if composed and len(parts) >= 3:
@@ -293,9 +294,9 @@ def make_rule_policy(name: str, env) -> Policy:
         raise ValueError(f"unknown rule-based policy {name!r}; known: {', '.join(KNOWN_RULES)}")
     base = env.unwrapped
     if hasattr(base, "rule_policy"):  # envs that carry their own reference policies (the test env)
-        act = base.rule_policy(name)
-        act.reseed = lambda seed: None
-        return act
+        own = base.rule_policy(name)
+        own.reseed = lambda seed: None
+        return own
     try:
         policies = importlib.import_module("pdrl.envs.rules")
     except ModuleNotFoundError:
@@ -304,7 +305,7 @@ def make_rule_policy(name: str, env) -> Policy:
         if name != "idm":
             raise RuntimeError(f"{name} needs pdrl.envs.rules (branch env), which is not available here")
         keep = lambda obs: 0  # noqa: E731  (action 0 keeps the lane; the env's IDM drives)
-        keep.reseed = lambda seed: None
+        keep.reseed = lambda seed: None  # type: ignore[attr-defined]  # Policy callables carry reseed()
         return keep
     holder = [policies.make_policy(_ENV_POLICY_NAMES[name], 0)]
 
@@ -315,7 +316,7 @@ def make_rule_policy(name: str, env) -> Policy:
         if name == "random":
             holder[0] = policies.make_policy("random", seed)
 
-    act.reseed = reseed
+    act.reseed = reseed  # type: ignore[attr-defined]  # Policy callables carry reseed()
     return act
 
 
@@ -391,7 +392,8 @@ def existing_runs(spec: TrainSpec) -> tuple[list[Path], list[Path]]:
     root = Path(spec.runs_dir)
     if not root.is_dir():
         return [], []
-    done, unfinished = [], []
+    done: list[Path] = []
+    unfinished: list[Path] = []
     for d in sorted(root.glob(f"*__*__{spec.state}__s{spec.seed}__*")):
         if d.is_dir() and (d / "config.json").exists() and _same_cell(d, spec):
             (done if (d / "final_model.zip").exists() else unfinished).append(d)
@@ -470,7 +472,9 @@ def train_with_pdrl(spec: TrainSpec) -> Path:
             top[key] = json.dumps(value) if key == "env_kwargs" and not isinstance(value, str) else value
         else:
             raise ValueError(f"sweep: unknown training field {key!r}; known: {sorted(train_fields | agent_fields)}")
-    cfg = TrainConfig(state=spec.state, traffic=spec.traffic, seed=spec.seed, episodes=spec.episodes,
+    # TrainConfig validates the mode strings (typed as its Literals; TrainSpec holds plain str)
+    cfg = TrainConfig(state=spec.state, traffic=spec.traffic,  # type: ignore[arg-type]
+                      seed=spec.seed, episodes=spec.episodes,
                       timesteps=spec.timesteps, runs_dir=spec.runs_dir, progress=False,
                       agent=AgentConfig(**agent), **top)
     if spec.scenario is not None:

@@ -381,7 +381,7 @@ def train(cfg: TrainConfig, *, resume_dir: Path | None = None, argv: list[str] |
             model.learn(
                 total_timesteps=remaining,
                 callback=callback,
-                log_interval=None,
+                log_interval=None,  # type: ignore[arg-type]  # SB3 takes None (no log dumps), annotates int
                 reset_num_timesteps=ckpt is None,
             )
         if eval_env is not None:  # the final policy competes for best_model too
