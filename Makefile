@@ -9,7 +9,7 @@ HIGHD_DIR ?=
 SCENARIO ?= synthetic
 STAMP := $(VENV)/.installed
 
-.PHONY: setup net synth convert-highd stats predictor evaluate test test-all lint demo reproduce bench clean
+.PHONY: setup net synth convert-highd stats predictor evaluate test test-all lint typecheck check demo reproduce bench clean
 
 setup: $(STAMP)
 
@@ -47,6 +47,13 @@ test-all: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# mypy over pdrl, highd2sumo and sumo_net (configured in pyproject.toml: strict for sim, envs, agents)
+typecheck: $(STAMP)
+	$(PY) -m mypy
+
+# what CI runs besides the tests
+check: lint typecheck
+
 # the lane-change intention / TTLC predictor on the default dataset: train, then the test-split report
 predictor: convert-highd
 	$(PY) -m pdrl predictor train --config $(SCENARIO) --evaluate
@@ -71,4 +78,4 @@ bench: convert-highd
 	for b in $(BENCHES); do $(PY) benchmarks/$$b.py || exit 1; done
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache
