@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,8 @@ from pdrl.predictor import raster
 from sumo_net import LANE_WIDTH
 
 if TYPE_CHECKING:
-    from pdrl.envs.highway import HighwayEnv
+    from pdrl.sim.scenario import Scenario
+    from pdrl.sim.world import World
 
 PX_X, PX_Y = 2.0, 6.0
 """Pixels per metre along and across the road."""
@@ -36,6 +37,18 @@ INTENT = np.array([[40, 200, 80], [250, 140, 20], [40, 120, 250]], np.float64)
 """Colours of P_LK, P_RLC, P_LLC."""
 
 
+class DrawableEnv(Protocol):
+    """What :func:`draw` reads of the env (pdrl.envs.highway.HighwayEnv; not imported: it imports this module)."""
+
+    scn: Scenario
+    x_goal: float
+    with_intentions: bool
+
+    def live_world(self) -> World: ...
+
+    def neighbour_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]: ...
+
+
 class _Frame(TypedDict):
     """The picture's frame, as pdrl.predictor.raster's keyword arguments."""
 
@@ -46,7 +59,7 @@ class _Frame(TypedDict):
     shape: tuple[int, int]
 
 
-def draw(env: HighwayEnv) -> NDArray[np.uint8]:
+def draw(env: DrawableEnv) -> NDArray[np.uint8]:
     """(rows, cols, 3) uint8 picture of the env's current state."""
     w, scn = env.live_world(), env.scn
     lanes = w.lanes

@@ -29,8 +29,11 @@ from pdrl.sim.idm import idm_accel
 
 if TYPE_CHECKING:
     from gymnasium import Env
+    from numpy.typing import NDArray
 
-    from pdrl.envs.highway import HighwayEnv
+    from pdrl.envs.config import EnvConfig
+    from pdrl.sim.scenario import Scenario
+    from pdrl.sim.world import World
 
 LF, LR, OF, OR, RF, RR = range(6)
 
@@ -43,9 +46,23 @@ class Policy(Protocol):
         ...
 
 
-def _highway(env: Env[Any, Any]) -> HighwayEnv:
+class RuleEnv(Protocol):
+    """What the rule policies read of the env (pdrl.envs.highway.HighwayEnv; not imported: the env's
+    render CLI imports this module)."""
+
+    cfg: EnvConfig
+    scn: Scenario
+
+    def action_masks(self) -> NDArray[np.bool_]: ...
+
+    def live_world(self) -> World: ...
+
+    def neighbour_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]: ...
+
+
+def _highway(env: Env[Any, Any]) -> RuleEnv:
     # the rule policies drive pdrl's HighwayEnv (through any wrappers); unwrapped is typed as a plain Env
-    return cast("HighwayEnv", env.unwrapped)
+    return cast("RuleEnv", env.unwrapped)
 
 
 class KeepLane:
