@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -94,7 +95,7 @@ def _build_rows(vehicles: list[Vehicle], upper, lower) -> dict[str, np.ndarray]:
             lane += ch.delta
     marks = np.sort(np.r_[upper, lower])
     r2 = lambda a: np.round(a, 2)  # noqa: E731  HighD writes 2 decimals
-    out = {
+    out: dict[str, Any] = {
         "frame": get("first_frame") + k.astype(np.int64),
         "id": get("id"),
         "x": r2(x),

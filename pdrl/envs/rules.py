@@ -21,19 +21,54 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 
 from pdrl.sim.idm import idm_accel
 
+if TYPE_CHECKING:
+    from gymnasium import Env
+    from numpy.typing import NDArray
+
+    from pdrl.envs.config import EnvConfig
+    from pdrl.sim.scenario import Scenario
+    from pdrl.sim.world import World
+
 LF, LR, OF, OR, RF, RR = range(6)
+
+
+class Policy(Protocol):
+    name: str
+
+    def act(self, env: Env[Any, Any]) -> int:
+        """The action for the env's current state; ``env`` is a HighwayEnv, possibly wrapped."""
+        ...
+
+
+class RuleEnv(Protocol):
+    """What the rule policies read of the env (pdrl.envs.highway.HighwayEnv; not imported: the env's
+    render CLI imports this module)."""
+
+    cfg: EnvConfig
+    scn: Scenario
+
+    def action_masks(self) -> NDArray[np.bool_]: ...
+
+    def live_world(self) -> World: ...
+
+    def neighbour_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]: ...
+
+
+def _highway(env: Env[Any, Any]) -> RuleEnv:
+    # the rule policies drive pdrl's HighwayEnv (through any wrappers); unwrapped is typed as a plain Env
+    return cast("RuleEnv", env.unwrapped)
 
 
 class KeepLane:
     name = "keep"
 
-    def act(self, env) -> int:
+    def act(self, env: Env[Any, Any]) -> int:
         return 0
 
 
@@ -43,8 +78,8 @@ class RandomPolicy:
     def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def act(self, env) -> int:
-        valid = np.flatnonzero(env.unwrapped.action_masks())
+    def act(self, env: Env[Any, Any]) -> int:
+        valid = np.flatnonzero(_highway(env).action_masks())
         return int(self.rng.choice(valid))
 
 
@@ -66,24 +101,24 @@ class MOBIL:
     shows nothing upstream, so a fast follower can appear right behind."""
     name: str = "mobil"
 
-    def act(self, env) -> int:
-        env = env.unwrapped
-        mask = env.action_masks()
+    def act(self, env: Env[Any, Any]) -> int:
+        hw = _highway(env)
+        mask = hw.action_masks()
         if not (mask[1] or mask[2]):
             return 0
-        w, p = env.world, env.cfg.idm
-        if w.x - w.ego_len - env.scn.stretch[0] < self.blind_zone:
+        w, p = hw.live_world(), hw.cfg.idm
+        if w.x - w.ego_len - hw.scn.stretch[0] < self.blind_zone:
             return 0
-        idx, _, gaps = env.neighbour_ids()
+        idx, _, gaps = hw.neighbour_ids()
         x, ln, sp = w.o_x, w.o_len, w.o_speed
 
-        def acc(v, gap, v_lead):
+        def acc(v: float, gap: float | None, v_lead: float) -> float:
             return idm_accel(v, gap, v_lead, p) if gap is not None else idm_accel(v, None, 0.0, p)
 
-        def lead_of(slot):  # (gap to the ego, speed) of a front slot, or (None, 0)
+        def lead_of(slot: int) -> tuple[float | None, float]:  # (gap to the ego, speed) of a front slot, or (None, 0)
             return (None, 0.0) if idx[slot] < 0 else (float(gaps[slot]), float(sp[idx[slot]]))
 
-        def between(front, rear):  # gap from the rear slot's vehicle to the front slot's, or None
+        def between(front: int, rear: int) -> tuple[float | None, float]:  # gap from the rear slot's vehicle to the front slot's, or None
             if idx[front] < 0:
                 return None, 0.0
             return float(x[idx[front]] - ln[idx[front]] - x[idx[rear]]), float(sp[idx[front]])
@@ -126,7 +161,7 @@ class MOBIL:
 class Rule:
     """A rule-based policy in the registry: how to build it, its table label, other names."""
 
-    make: Callable[[int], Any]
+    make: Callable[[int], Policy]
     """seed -> a policy with ``act(env) -> action``."""
     label: str
     aliases: tuple[str, ...] = ()
@@ -149,6 +184,6 @@ def rule_name(name: str) -> str:
     return key
 
 
-def make_policy(name: str, seed: int = 0) -> Any:
+def make_policy(name: str, seed: int = 0) -> Policy:
     """The rule-based policy ``name`` (or an alias), seeded (only ``random`` draws)."""
     return RULES[rule_name(name)].make(seed)

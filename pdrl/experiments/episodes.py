@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pandas as pd
 
@@ -138,4 +138,4 @@ def read_episodes(path: str | Path) -> pd.DataFrame:
     missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{p}: missing column(s) {missing}; expected {EPISODE_COLUMNS}")
-    return episodes_frame(df[EPISODE_COLUMNS].to_dict("records"))
+    return episodes_frame(cast("list[dict[str, Any]]", df[EPISODE_COLUMNS].to_dict("records")))  # str columns

@@ -124,7 +124,7 @@ def episode_list(slots: pd.DataFrame, episodes: int | None, seed: int) -> list[E
     if n > total:
         recs = sorted(set(slots["recording"]))
         raise ValueError(f"asked for {n} episodes but recordings {recs} have only {total} ego slots")
-    picked = []
+    picked: list[Any] = []  # itertuples rows (fields named after the columns)
     while len(picked) < n:
         for q in queues:
             row = next(q, None)

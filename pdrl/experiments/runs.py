@@ -110,7 +110,8 @@ def _freeze(value: Any) -> Any:
 def _variant_label(cfg: Mapping[str, Any], flat: Mapping[str, Any], run_dir: Path) -> str:
     """The preset name, or for switches composed by hand (double + duelling ...) the label
     ``pdrl train`` put in the run directory's name (``env__label__state__sN__time``)."""
-    agent = cfg.get("agent") if isinstance(cfg.get("agent"), Mapping) else {}
+    raw_agent = cfg.get("agent")
+    agent = raw_agent if isinstance(raw_agent, Mapping) else {}
     composed = any(agent.get(k) is not None for k in ("double", "dueling", "noisy", "averaged_k"))
     parts = run_dir.name.split("__")
     if composed and len(parts) >= 3:

@@ -28,7 +28,7 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.agents import AgentConfig, canonical_variant, variant_names
 from pdrl.agents.callbacks import find_checkpoint
-from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, check_modes
+from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode, check_modes
 from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
 from pdrl.experiments.executors import BACKENDS, WorkerPool
 from pdrl.experiments.results import write_results
@@ -89,7 +89,7 @@ def train_new(spec: TrainSpec) -> Path:
             top[key] = json.dumps(value) if key == "env_kwargs" and not isinstance(value, str) else value
         else:
             raise ValueError(f"sweep: unknown training field {key!r}; known: {sorted(train_fields | agent_fields)}")
-    cfg = TrainConfig(state=spec.state, traffic=spec.traffic, seed=spec.seed, episodes=spec.episodes,
+    cfg = TrainConfig(state=StateMode(spec.state), traffic=TrafficMode(spec.traffic), seed=spec.seed, episodes=spec.episodes,
                       timesteps=spec.timesteps, runs_dir=spec.runs_dir, progress=False,
                       agent=AgentConfig(**agent), **top)
     if spec.scenario is not None:
@@ -108,7 +108,8 @@ def existing_runs(spec: TrainSpec) -> tuple[list[Path], list[Path]]:
     root = Path(spec.runs_dir)
     if not root.is_dir():
         return [], []
-    done, unfinished = [], []
+    done: list[Path] = []
+    unfinished: list[Path] = []
     for d in sorted(root.glob(f"*__*__{spec.state}__s{spec.seed}__*")):
         if d.is_dir() and (d / "config.json").exists() and _same_cell(d, spec):
             (done if (d / "final_model.zip").exists() else unfinished).append(d)

@@ -212,7 +212,7 @@ def table2_markdown(t2: pd.DataFrame, *, episodes: int | None = None, traffic: s
     return "\n".join(lines)
 
 
-def method_label(row: Mapping[str, Any]) -> str:
+def method_label(row: Mapping[str, Any] | pd.Series) -> str:
     if row["kind"] == "rule":
         rule = RULES.get(row["variant"])
         return rule.label if rule else str(row["variant"])

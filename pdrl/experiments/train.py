@@ -394,7 +394,7 @@ def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int, workers: EnvWo
     subproc = cfg.vec_env == "subproc" or (cfg.vec_env == "auto" and (cfg.is_pdrl_env or n > 1))
     kwargs = [cfg.env_kwargs_for(split, seed + i) for i in range(n)]
     if not subproc:
-        venv = DummyVecEnv([env_factory(cfg.env_id, kw) for kw in kwargs])
+        venv: DummyVecEnv | SubprocVecEnv = DummyVecEnv([env_factory(cfg.env_id, kw) for kw in kwargs])
     else:
         reports = [workers.report(split, i) if workers is not None else None for i in range(n)]
         try:
@@ -555,7 +555,7 @@ def _learn(cfg: TrainConfig, run_dir: Path, ckpt: Path | None, workers: EnvWorke
         model.learn(
             total_timesteps=remaining,
             callback=callback,
-            log_interval=None,
+            log_interval=None,  # type: ignore[arg-type]  # SB3 takes None (no log dumps), annotates int
             reset_num_timesteps=ckpt is None,
         )
     if eval_env is not None:  # the final policy competes for best_model too

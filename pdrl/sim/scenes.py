@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ def lane_y(lane: int) -> float:
     return sumo_net.lane_center(lane)
 
 
-def straight(id: int, first_frame: int, frames: int, x0: float, lane: int, speed: float, **kw) -> Track:
+def straight(id: int, first_frame: int, frames: int, x0: float, lane: int, speed: float, **kw: Any) -> Track:
     """Constant speed in the centre of ``lane``."""
     x = x0 + speed * DT * np.arange(frames)
     return Track(id, first_frame, x, np.full(frames, lane_y(lane)), speed=np.full(frames, speed), **kw)
