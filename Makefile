@@ -69,11 +69,11 @@ evaluate: $(STAMP)
 
 # the whole pipeline at a small budget (about 10 min on 2 cores), resumable
 demo: $(STAMP)
-	$(PY) -m pdrl.experiments.demo --preset demo
+	$(PY) -m pdrl demo --preset demo
 
 # the paper's budget: 5 variants x 3 state modes x 3 seeds x 7000 episodes
 reproduce: $(STAMP)
-	$(PY) -m pdrl.experiments.demo --preset reproduce
+	$(PY) -m pdrl demo --preset reproduce
 
 # every benchmark at its default size (learning.py trains each variant: about 2 h; run it alone)
 BENCHES ?= convert synth env_speed env_memory train_speed predictor_speed predictor_forward evaluate_speed

@@ -15,6 +15,8 @@ COMMANDS = {
     "predictor": ("pdrl.predictor.cli", "train / evaluate the lane-change intention and TTLC predictor"),
     "evaluate": ("pdrl.experiments.evaluate", "batch evaluation on the test split"),
     "sweep": ("pdrl.experiments.sweep", "train and evaluate a grid of variants x state modes x seeds"),
+    "results": ("pdrl.experiments.results", "rebuild the tables and figures from a per-episode file"),
+    "demo": ("pdrl.experiments.demo", "the whole pipeline at a small budget (make demo)"),
 }
 
 

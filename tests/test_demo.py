@@ -1,4 +1,4 @@
-"""`python -m pdrl.experiments.demo --preset ci`: the whole demo pipeline at a tiny budget, in a fresh folder."""
+"""`pdrl demo --preset ci`: the whole demo pipeline at a tiny budget, in a fresh folder."""
 
 import os
 import subprocess

@@ -99,10 +99,14 @@ class HighwayEnv(Env[Obs, Action]):
             recs = sc.split("drl", cfg.split)
         else:
             recs = cfg.recordings
-        entries = [e for e in read_index(d) if e.recording in recs]
+        index = read_index(d)
+        entries = [e for e in index if e.recording in recs]
         if not entries:
-            raise ValueError(f"no scenario of recordings {list(recs)} in {d / 'index.json'} "
-                             f"(split '{cfg.split}' of {cfg.scenario}); run `make convert-highd`?")
+            have = sorted({e.recording for e in index})
+            raise ValueError(f"no scenario of recordings {list(recs)} (split '{cfg.split}' of {cfg.scenario}) "
+                             f"in {d / 'index.json'}, which holds recordings {have or 'none'}; pass "
+                             "recordings=[...] (--recordings) or a scenario config whose splits it holds, "
+                             "or build them: `make convert-highd`")
         self.scenario_dir: Path = d
         return entries
 

@@ -5,9 +5,9 @@ Table II, tables and figures. Each step keeps what an earlier run of the same
 preset already finished (the data, the predictor, finished training runs), so a
 killed demo picks up where it stopped.
 
-    python -m pdrl.experiments.demo                  # the demo preset (about 10 min on 2 cores)
-    python -m pdrl.experiments.demo --preset reproduce
-    python -m pdrl.experiments.demo --preset ci      # a tiny dataset and budget, for the tests
+    pdrl demo                  # the demo preset (about 10 min on 2 cores)
+    pdrl demo --preset reproduce
+    pdrl demo --preset ci      # a tiny dataset and budget, for the tests
 """
 
 from __future__ import annotations
@@ -175,7 +175,7 @@ def run(cfg: DemoConfig) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pdrl.experiments.demo", description=__doc__,
+    parser = argparse.ArgumentParser(prog="pdrl demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo", help="budget preset (default demo)")
     parser.add_argument("--workers", type=int, default=None, help="override the preset's worker processes")

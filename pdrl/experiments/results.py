@@ -64,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
     import sys
 
-    p = argparse.ArgumentParser(prog="python -m pdrl.experiments.results",
+    p = argparse.ArgumentParser(prog="pdrl results",
                                 description="Rebuild Table II, the summary tables and the figures from a "
                                             "per-episode file written by `pdrl evaluate`.")
     p.add_argument("episodes", help="episodes.parquet / episodes.csv, or the folder holding it")
@@ -78,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         paths = write_results(src, out, run_dirs=args.runs, figures=not args.no_figures)
     except (FileNotFoundError, ValueError) as exc:
-        print(f"pdrl.experiments.results: {exc}", file=sys.stderr)
+        print(f"pdrl results: {exc}", file=sys.stderr)
         return 2
     for name, path in paths.items():
         print(f"  {name:<18} {path}")

@@ -84,7 +84,7 @@ def read_run(run_dir: str | Path, model: str = "best") -> RunInfo:
     env_id = str(flat.get("env_id", ENV_ID))
     kwargs = {}
     if env_id.startswith("pdrl/"):
-        kwargs = _pdrl_env_kwargs(cfg_path, flat)
+        kwargs = _pdrl_env_kwargs(cfg_path)
     kwargs.update(env_kwargs)
     kwargs = {k: _freeze(v) for k, v in kwargs.items()}
     return RunInfo(
@@ -129,7 +129,7 @@ def flatten_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def _pdrl_env_kwargs(cfg_path: Path, flat: Mapping[str, Any]) -> dict[str, Any]:
+def _pdrl_env_kwargs(cfg_path: Path) -> dict[str, Any]:
     """The env keywords a ``pdrl train`` run trained with (predictor checkpoint and decision
     period included), from its TrainConfig; split and seed are the evaluation's own."""
     tc = config_from_json(cfg_path)

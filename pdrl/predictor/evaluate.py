@@ -86,7 +86,7 @@ def evaluate(
             w.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items()})
     _plot_confusions(out / "confusion.png", [r["method"] for r in rows], cms)
     _plot_ttlc(out / "ttlc_error.png", results, test)
-    _write_report(out / "report.md", checkpoint, config, split, test, rows, cms, payload)
+    _write_report(out / "report.md", checkpoint, config, split, test, rows, payload)
     return out, rows
 
 
@@ -144,7 +144,7 @@ def _plot_ttlc(path: Path, results, test: SampleSet) -> None:
     plt.close(fig)
 
 
-def _write_report(path, checkpoint, config, split, test, rows, cms, payload) -> None:
+def _write_report(path, checkpoint, config, split, test, rows, payload) -> None:
     counts = test.class_counts()
     lines = [
         f"# Predictor evaluation: {split} split",

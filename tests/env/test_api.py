@@ -9,6 +9,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import pdrl
 from pdrl.envs import EnvConfig
 from pdrl.envs.providers import make_provider
+from pdrl.sim import scenes
 from pdrl.sim.session import SimulationError, get_session
 
 
@@ -184,3 +185,9 @@ def test_resets_between_episodes_are_soft(traffic, traffic_dir):
     run_episodes(env, 3, seed=4)
     env.close()
     assert s.loads == loads and s.soft_resets >= soft + 4
+
+
+def test_missing_recordings_say_which_the_folder_holds(tmp_path):
+    scenes.write_scene(tmp_path, scenes.traffic(seed=1, minutes=0.5), recording=4)
+    with pytest.raises(ValueError, match=r"recordings \[16, 17\].*holds recordings \[4\]; pass recordings="):
+        gym.make("pdrl/Highway-v0", scenario_dir=str(tmp_path), recordings=[16, 17])
