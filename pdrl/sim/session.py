@@ -120,6 +120,8 @@ class Session:
         """Vehicles added since the last (soft) reset."""
         self.loads = 0
         self.soft_resets = 0
+        self.gui_options: tuple[str, ...] = ()
+        """Extra sumo-gui options at start (settings file, window size, delay); set before the first reset."""
 
     @property
     def running(self) -> bool:
@@ -187,7 +189,8 @@ class Session:
         elif self.backend == "traci":
             import traci
 
-            traci.start([sumo_binary(self.gui), *args, *(("--start", "--quit-on-end") if self.gui else ())])
+            gui = ("--start", "--quit-on-end", *self.gui_options) if self.gui else ()
+            traci.start([sumo_binary(self.gui), *args, *gui])
             api = traci
         else:
             raise ValueError(f"backend must be 'libsumo' or 'traci', got {self.backend!r}")
