@@ -11,7 +11,7 @@ import sys
 
 COMMANDS = {
     "train": ("pdrl.experiments.train", "train a DQN variant"),
-    "render": ("pdrl.envs.render", "write an episode to a GIF/MP4"),
+    "render": ("pdrl.envs.render", "write an episode to a GIF, or watch it in sumo-gui (--gui)"),
     "predictor": ("pdrl.predictor.cli", "train / evaluate the lane-change intention and TTLC predictor"),
     "evaluate": ("pdrl.experiments.evaluate", "batch evaluation on the test split"),
     "sweep": ("pdrl.experiments.sweep", "train and evaluate a grid of variants x state modes x seeds"),

@@ -317,7 +317,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay")
     ap.add_argument("--state", choices=STATE_MODES, default="base")
     ap.add_argument("--predictor-checkpoint", default=None)
-    ap.add_argument("--decision-period", type=float, default=0.2, help="s; one GIF frame per decision")
+    ap.add_argument("--decision-period", type=float, default=0.2, help="s; one GIF frame / sumo-gui update per decision")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scale", type=int, default=2, help="integer upscaling of the GIF picture")
     ap.add_argument("--max-decisions", type=int, default=None, help="stop after this many decisions")
