@@ -442,6 +442,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.out}: {len(frames)} frames")
     for path in dict.fromkeys(shots):
         print(f"{path}: sumo-gui screenshot")
+    if args.screenshot is not None and not shots:
+        print(f"pdrl render: no screenshot: the episode ended after {n} decisions, before --screenshot-at "
+              f"{args.screenshot_at}", file=sys.stderr)
     print(f"{info['scenario']} ego {info['ego_id']}, {n} decisions, end {info['end']}"
           + (f" ({info['cause']}, at fault {info['at_fault']})" if info["collision"] else ""))
     return 0
