@@ -79,6 +79,8 @@ class HighwayEnv(Env[Obs, Action]):
         self.entries = self._entries()
         self.provider: IntentionProvider = make_provider(STATE_PROVIDER[cfg.state], cfg.predictor_checkpoint)
         self.world: World | None = None
+        self.last_features: NDArray[np.float32] | None = None
+        """The provider's features of the six slots at the last observation (state ground_truth / predicted)."""
         self._seeded = False
         self._done = True
 
@@ -248,14 +250,36 @@ class HighwayEnv(Env[Obs, Action]):
         ids[have] = self.scn.ids[w.o_vidx[idx[have]]]
         return idx, ids, gaps
 
+    def intentions(self, rows: NDArray[np.int64] | None = None) -> NDArray[np.float32]:
+        """The env's provider's (P_LK, P_RLC, P_LLC, TTLC) (float32 (n, 4), TTLC in s) now: of the six
+        neighbour slots (``rows`` None: those of the current observation), or of the vehicles at
+        ``rows`` of the world's arrays (-1: no vehicle, ``EMPTY_FEATURES``). A ValueError with state
+        ``base``, which has no provider of intentions."""
+        if not self.with_intentions:
+            raise ValueError("this env has state 'base': no intentions (use state 'ground_truth' or 'predicted')")
+        w = self.live_world()
+        if rows is None:
+            if self.last_features is None:
+                raise RuntimeError("no observation yet: call reset()")
+            return self.last_features.copy()
+        rows = np.asarray(rows, dtype=np.int64)
+        ids = np.full(len(rows), NO_VEHICLE, dtype=np.int64)
+        have = rows >= 0
+        ids[have] = self.scn.ids[w.o_vidx[rows[have]]]
+        return self._features(ids)
+
+    def _features(self, ids: NDArray[np.int64]) -> NDArray[np.float32]:
+        w = self.live_world()
+        frame = w.frame if self.cfg.traffic == "replay" else -1  # recorded labels exist for replay only
+        feats: NDArray[np.float32] = self.provider.features(w.history, frame, ids)
+        return feats
+
     def _obs(self) -> Obs:
         w, cfg = self.live_world(), self.cfg
         idx, ids, gaps = self.neighbour_ids()
         feats = None
         if self.with_intentions:
-            frame = w.frame if cfg.traffic == "replay" else -1
-            feats = self.provider.features(w.history, frame, ids)
-            self.last_features = feats
+            feats = self.last_features = self._features(ids)
         return observation.build(w, idx, gaps, self.x_goal, cfg.idm.v_desired, cfg.radar_range, feats,
                                  self._low, self._high)
 

@@ -15,17 +15,35 @@
   deceleration), min_ttc = 4 s; no change in the first ``blind_zone`` = 80 m of the stretch (nothing
   upstream of it is recorded).
 - ``random``: uniform over the actions with an effect (``action_masks``), seeded.
+- ``intention-mobil``: MOBIL (the same parameters and criteria) on a view of the traffic in which a
+  neighbour about to change lanes is already in the lane it is entering. A neighbour *enters* a lane
+  when its probability of that change (P_LLC for a left change, P_RLC for a right one) is at least
+  ``p_min`` = 0.5 and its TTLC at most ``ttlc_max`` = 4 s (the ego's 3 s lane change plus 1 s), as
+  the env's intention provider gives them (``env.intentions()``: ground truth or predicted; state
+  ``base`` is an error). It then counts in its new lane as well as its current one (never removed
+  from a lane: the view only adds vehicles): each of the six slots holds the nearest of its own
+  vehicle and the vehicles entering its lane on its side (ahead / behind) of the ego. Entering the
+  ego's target lane: the ego's own front or rear neighbour changing the same way, and the nearest
+  vehicle ahead and behind in the lane beyond the target heading into it. Entering the ego's lane
+  (a cut-in): the front or rear neighbour of either side lane heading into it. So the ego does not
+  change into a lane someone is about to enter beside it (MOBIL's alongside, time-to-collision and
+  ``b_safe`` criteria, or a lost incentive, now see that vehicle), and a neighbour about to cut in
+  ahead becomes its own-lane leader, whose small gap makes moving away pay when MOBIL's safety
+  criterion allows it. ``plain_action`` says what MOBIL would have done.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 
+from pdrl.sim import geometry
 from pdrl.sim.idm import idm_accel
+from pdrl.sim.intention import EMPTY_FEATURES
+from sumo_net import LANE_WIDTH
 
 if TYPE_CHECKING:
     from gymnasium import Env
@@ -58,6 +76,8 @@ class RuleEnv(Protocol):
     def live_world(self) -> World: ...
 
     def neighbour_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]: ...
+
+    def intentions(self, rows: NDArray[np.int64] | None = None) -> NDArray[np.float32]: ...
 
 
 def _highway(env: Env[Any, Any]) -> RuleEnv:
@@ -106,10 +126,21 @@ class MOBIL:
         mask = hw.action_masks()
         if not (mask[1] or mask[2]):
             return 0
-        w, p = hw.live_world(), hw.cfg.idm
+        w = hw.live_world()
         if w.x - w.ego_len - hw.scn.stretch[0] < self.blind_zone:
             return 0
         idx, _, gaps = hw.neighbour_ids()
+        return self.decide(hw, mask, idx, gaps)
+
+    def decide(self, hw: RuleEnv, mask: NDArray[np.bool_], idx: NDArray[np.int64], gaps: NDArray[np.float64]) -> int:
+        """The action once a change is possible and the ego is past the blind zone: :meth:`choose` on the
+        env's neighbour slots (a subclass may decide on another view of them)."""
+        return self.choose(hw, mask, idx, gaps)
+
+    def choose(self, hw: RuleEnv, mask: NDArray[np.bool_], idx: NDArray[np.int64], gaps: NDArray[np.float64]) -> int:
+        """MOBIL's action for the six slots ``idx`` (rows of the world's arrays, -1 empty) and ``gaps``
+        (bumper to bumper, <= 0 alongside), slots in the order of ``pdrl.sim.geometry.SLOTS``."""
+        w, p = hw.live_world(), hw.cfg.idm
         x, ln, sp = w.o_x, w.o_len, w.o_speed
 
         def acc(v: float, gap: float | None, v_lead: float) -> float:
@@ -157,6 +188,75 @@ class MOBIL:
         return best
 
 
+_P_RIGHT, _P_LEFT, _TTLC = 1, 2, 3
+"""Columns of the intention features (P_LK, P_RLC, P_LLC, TTLC)."""
+
+
+@dataclass
+class IntentionMOBIL(MOBIL):
+    """MOBIL on a view of the traffic in which a neighbour about to change lanes is already in the lane
+    it is entering (see the module docstring). Needs an env with state ``ground_truth`` or
+    ``predicted``. After each ``act``, ``plain_action`` is what MOBIL would have done without the
+    intentions (for counting vetoes and initiated changes)."""
+
+    p_min: float = 0.5
+    """A neighbour counts in the lane it is heading to when its probability of that change is at least this."""
+    ttlc_max: float = 4.0
+    """... and its TTLC (s) is at most this: the ego's 3 s lane change plus 1 s."""
+    name: str = "intention-mobil"
+    plain_action: int = field(default=0, init=False)
+    """What plain MOBIL would have done at the last ``act``."""
+
+    def act(self, env: Env[Any, Any]) -> int:
+        hw = _highway(env)
+        if hw.cfg.state == "base":
+            raise ValueError("intention-mobil reads the neighbours' intentions, and this env has state 'base' "
+                             "(none): use state 'ground_truth' (replay traffic) or 'predicted' "
+                             "(with predictor_checkpoint=PATH)")
+        self.plain_action = 0
+        return super().act(env)
+
+    def decide(self, hw: RuleEnv, mask: NDArray[np.bool_], idx: NDArray[np.int64], gaps: NDArray[np.float64]) -> int:
+        self.plain_action = self.choose(hw, mask, idx, gaps)
+        return self.choose(hw, mask, *self.view(hw, idx, gaps))
+
+    def view(self, hw: RuleEnv, idx: NDArray[np.int64], gaps: NDArray[np.float64]
+             ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """The six slots with every neighbour about to enter a slot's lane counted in it too: a slot
+        holds the nearer of its own vehicle and those entering its lane on its side of the ego."""
+        feats = hw.intentions()
+        w = hw.live_world()
+        # the nearest vehicles ahead and behind two lanes left and two lanes right (the slots'
+        # lanes seen from the ego's left / right lane): they can enter the ego's target lane
+        rows = np.full(4, -1, dtype=np.int64)
+        far_gaps = np.zeros(4)
+        for k, side in ((0, 1), (2, -1)):
+            r, g = geometry.neighbours_boxes(w.x, w.ego_len, w.y + side * LANE_WIDTH, w.lanes, w.o_x, w.o_rear,
+                                             w.o_centre, w.o_ylo, w.o_yhi, hw.cfg.radar_range)
+            beyond = (LF, LR) if side == 1 else (RF, RR)
+            if w.lane + 2 * side in range(w.lanes):
+                rows[k:k + 2], far_gaps[k:k + 2] = r[list(beyond)], g[list(beyond)]
+        far = hw.intentions(rows) if (rows >= 0).any() else np.tile(EMPTY_FEATURES, (4, 1))
+
+        new_idx, new_gaps = idx.copy(), gaps.copy()
+        cand_rows = np.concatenate([idx, rows])
+        cand_gaps = np.concatenate([gaps, far_gaps])
+        cand_feats = np.concatenate([feats, far])
+        ahead = np.array([True, False] * 5)  # front / rear slots, here and beyond
+        own = w.lane
+        for k in np.flatnonzero(cand_rows >= 0):
+            row, f = int(cand_rows[k]), cand_feats[k]
+            lane = geometry.lane_of(float(w.o_y[row]), w.lanes)  # the lane of its centre: it leaves that one
+            for direction, p in ((1, f[_P_LEFT]), (-1, f[_P_RIGHT])):
+                rel = lane + direction - own  # the lane it enters, relative to the ego's
+                if p < self.p_min or f[_TTLC] > self.ttlc_max or abs(rel) > 1:
+                    continue
+                slot = (OF if rel == 0 else LF if rel == 1 else RF) + (0 if ahead[k] else 1)
+                if new_idx[slot] < 0 or cand_gaps[k] < new_gaps[slot]:  # the nearer of the two
+                    new_idx[slot], new_gaps[slot] = row, cand_gaps[k]
+        return new_idx, new_gaps
+
+
 @dataclass(frozen=True)
 class Rule:
     """A rule-based policy in the registry: how to build it, its table label, other names."""
@@ -165,12 +265,16 @@ class Rule:
     """seed -> a policy with ``act(env) -> action``."""
     label: str
     aliases: tuple[str, ...] = ()
+    reads_intentions: bool = False
+    """It reads the neighbours' intentions: it needs an env with state ``ground_truth`` or ``predicted``
+    (evaluation runs it with ``--state``, and its table label names the state)."""
 
 
 RULES: dict[str, Rule] = {
     "idm": Rule(lambda seed: KeepLane(), "Keep lane (IDM)", ("keep",)),
     "mobil": Rule(lambda seed: MOBIL(), "MOBIL"),
     "random": Rule(RandomPolicy, "Random"),
+    "intention-mobil": Rule(lambda seed: IntentionMOBIL(), "MOBIL + intentions", reads_intentions=True),
 }
 """The rule-based policies, by the name evaluation uses; render and evaluation read them here."""
 _RULE_ALIASES = {alias: name for name, rule in RULES.items() for alias in rule.aliases}
