@@ -244,7 +244,7 @@ class IntentionMOBIL(MOBIL):
         cand_feats = np.concatenate([feats, far])
         ahead = np.array([True, False] * 5)  # front / rear slots, here and beyond
         own = w.lane
-        for k in np.flatnonzero(cand_rows >= 0):
+        for k in np.flatnonzero(cand_rows >= 0).tolist():
             row, f = int(cand_rows[k]), cand_feats[k]
             lane = geometry.lane_of(float(w.o_y[row]), w.lanes)  # the lane of its centre: it leaves that one
             for direction, p in ((1, f[_P_LEFT]), (-1, f[_P_RIGHT])):
