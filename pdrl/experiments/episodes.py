@@ -27,7 +27,8 @@ class Column:
 
 
 COLUMNS: tuple[Column, ...] = (
-    Column("method", "str", "table label: variant/state for runs, the rule's name for rule-based policies"),
+    Column("method", "str", "table label: variant/state for runs, the rule's name for rule-based policies "
+           "(name/state for those reading intentions)"),
     Column("kind", "str", '"agent" or "rule"'),
     Column("variant", "str", "DQN variant, or the rule's name"),
     Column("state", "str", "state mode: base, ground_truth, predicted"),

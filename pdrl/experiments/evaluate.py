@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
-from pdrl.envs.config import TRAFFIC_MODES, StateMode
+from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, check_modes
 from pdrl.envs.rules import RULES, make_policy
 from pdrl.experiments.episodes import EpisodeSpec, episodes_frame, outcome, write_episodes
 from pdrl.experiments.executors import BACKENDS, WorkerPool
@@ -43,7 +43,8 @@ class Method:
     """A policy to evaluate: a trained run or a rule-based policy, with its env."""
 
     method: str
-    """Table label: ``variant/state`` for runs, ``idm``/``mobil`` for rule-based policies."""
+    """Table label: ``variant/state`` for runs, the rule's name for rule-based policies (``name/state``
+    for those reading intentions, e.g. ``intention-mobil/ground_truth``)."""
     kind: str
     """"agent" or "rule"."""
     variant: str
@@ -87,6 +88,11 @@ class EvalConfig:
     rule_env_id: str = ENV_ID
     """Env of the rule-based policies when there is no run to take it from."""
     rule_env_kwargs: tuple[tuple[str, Any], ...] = field(default=())
+    state: str = StateMode.BASE.value
+    """State (the neighbours' intentions: ``ground_truth`` or ``predicted``) of the rule-based policies
+    that read intentions (``intention-mobil``); the others always run with state ``base``."""
+    predictor_checkpoint: str | None = None
+    """The TTLC predictor of state ``predicted``."""
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -99,6 +105,17 @@ class EvalConfig:
         unknown = set(self.rule_based) - set(KNOWN_RULES)
         if unknown:
             raise ValueError(f"unknown rule-based policies {sorted(unknown)}; known: {KNOWN_RULES}")
+        check_modes(self.state, str(dict(self.rule_env_kwargs).get("traffic", "replay")), owner="EvalConfig.state")
+        readers = [r for r in self.rule_based if RULES[r].reads_intentions]
+        if readers and self.state == StateMode.BASE:
+            raise ValueError(f"EvalConfig.state: rule-based policies {readers} read the neighbours' intentions, which "
+                             "state 'base' does not have: pass state 'ground_truth' or 'predicted' (--state)")
+        if StateMode(self.state).needs_checkpoint and not self.predictor_checkpoint:
+            raise ValueError("EvalConfig.predictor_checkpoint: state 'predicted' needs the TTLC predictor's "
+                             "checkpoint (--predictor-checkpoint PATH)")
+        if self.predictor_checkpoint is not None and not StateMode(self.state).needs_checkpoint:
+            raise ValueError(f"EvalConfig.predictor_checkpoint = {self.predictor_checkpoint!r} is read with state "
+                             f"'predicted' only, and state is {self.state!r}")
 
 
 # --- the episode list -------------------------------------------------------------------------
@@ -186,11 +203,29 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
             kwargs.update(split_kwargs)
         kwargs.update(state=StateMode.BASE.value, traffic=traffic)
         for name in cfg.rule_based:
+            if RULES[name].reads_intentions:
+                methods.append(_intention_rule(name, traffic, env_id, kwargs, cfg))
+                continue
             methods.append(Method(
                 method=name, kind="rule", variant=name, state="base", traffic=traffic, seed=0, run="",
                 env_id=env_id, env_kwargs=tuple(sorted(kwargs.items())),
             ))
     return methods
+
+
+def _intention_rule(name: str, traffic: str, env_id: str, kwargs: Mapping[str, Any], cfg: EvalConfig) -> Method:
+    """A rule-based policy that reads intentions, in the env of the other rules with ``cfg.state``;
+    labelled ``name/state``."""
+    check_modes(cfg.state, traffic, owner=f"pdrl evaluate --state for {name} ({traffic} traffic)")
+    kw = dict(kwargs, state=cfg.state)
+    kw.pop("predictor_checkpoint", None)  # a predicted run's, when the env is taken from one
+    if cfg.predictor_checkpoint is not None:
+        if not Path(cfg.predictor_checkpoint).exists():
+            raise FileNotFoundError(f"predictor checkpoint {cfg.predictor_checkpoint} not found "
+                                    "(--predictor-checkpoint): train one with `pdrl predictor train`")
+        kw["predictor_checkpoint"] = str(cfg.predictor_checkpoint)
+    return Method(method=f"{name}/{cfg.state}", kind="rule", variant=name, state=cfg.state, traffic=traffic,
+                  seed=0, run="", env_id=env_id, env_kwargs=tuple(sorted(kw.items())))
 
 
 # --- the worker -------------------------------------------------------------------------------
@@ -352,7 +387,10 @@ def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: Eval
     write_episodes(df, out)
     with atomic_file(out / "episode_list.csv") as fh:
         pd.DataFrame([asdict(s) for s in specs]).to_csv(fh, index=False, lineterminator="\n")
-    meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "workers", "backend", "address")}
+    skip = {"progress", "workers", "backend", "address"}
+    if not any(RULES[r].reads_intentions for r in cfg.rule_based):
+        skip |= {"state", "predictor_checkpoint"}  # they change nothing (and the file stays as it was)
+    meta = {k: v for k, v in asdict(cfg).items() if k not in skip}
     meta.update(runs=[str(d) for d in run_dirs], scenarios=sorted({s.scenario for s in specs}),
                 methods=[m.method + (f" seed {m.seed}" if m.kind == "agent" else "") for m in methods])
     with atomic_file(out / "evaluation.json") as fh:
@@ -384,7 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recordings", default=None, help="comma-separated recordings to restrict to")
     p.add_argument("--rule-based", default=",".join(RULE_POLICIES),
                    help="rule-based policies to add, comma-separated, '' for none: idm (keep lane), mobil, "
-                        "random (default idm,mobil)")
+                        "random, intention-mobil (MOBIL reading the neighbours' intentions: needs --state) "
+                        "(default idm,mobil)")
+    p.add_argument("--state", choices=STATE_MODES, default=StateMode.BASE.value,
+                   help="the intentions intention-mobil reads: ground_truth (replay traffic) or predicted "
+                        "(with --predictor-checkpoint); the other rules always run with state base (default base)")
+    p.add_argument("--predictor-checkpoint", default=None, help="TTLC predictor checkpoint of --state predicted")
     p.add_argument("--model", choices=("best", "final"), default="best", help="which saved model of each run")
     p.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay",
                    help="traffic for the rule-based policies when no run is given (default replay)")
@@ -415,7 +458,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             rule_based=rules, model=args.model, backend=args.backend, workers=args.workers,
             address=args.address, rule_env_kwargs=(("scenario", args.scenario or "synthetic"),
                                                    ("traffic", args.traffic)),
-            progress=not args.no_progress,
+            state=args.state, predictor_checkpoint=args.predictor_checkpoint, progress=not args.no_progress,
         )
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")

@@ -71,7 +71,8 @@ def _order_key(variant: str, state: str, kind: str) -> tuple:
     names = variant_names()
     rules = list(RULES)
     if kind == "rule":
-        return (1, rules.index(v) if v in rules else len(rules), v, "")
+        return (1, rules.index(v) if v in rules else len(rules), v,
+                STATE_MODES.index(state) if state in STATE_MODES else len(STATE_MODES))
     return (0, names.index(v) if v in names else len(names), v,
             STATE_MODES.index(state) if state in STATE_MODES else len(STATE_MODES), state)
 
@@ -215,7 +216,9 @@ def table2_markdown(t2: pd.DataFrame, *, episodes: int | None = None, traffic: s
 def method_label(row: Mapping[str, Any] | pd.Series) -> str:
     if row["kind"] == "rule":
         rule = RULES.get(row["variant"])
-        return rule.label if rule else str(row["variant"])
+        if rule is None:
+            return str(row["variant"])
+        return f"{rule.label} / {state_label(row['state'])}" if rule.reads_intentions else rule.label
     return f"{variant_label(row['variant'])} / {state_label(row['state'])}"
 
 

@@ -1,0 +1,67 @@
+"""`pdrl evaluate --rule-based ...,intention-mobil --state ...`: the intention rule on the same episodes as
+the others, in the env state it reads; the other rules' rows unchanged."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from pdrl.experiments import evaluate
+from pdrl.experiments.results import write_results
+from pdrl.experiments.tables import method_label
+from tests.evaluate.conftest import eval_config
+
+
+def test_intention_mobil_with_ground_truth_beside_the_others(scenario, process_pool, tmp_path):
+    plain = evaluate.evaluate_runs([], tmp_path / "plain", eval_config(scenario, rule_based=("idm", "mobil")),
+                                   pool=process_pool)
+    cfg = eval_config(scenario, rule_based=("idm", "mobil", "intention-mobil"), state="ground_truth")
+    df = evaluate.evaluate_runs([], tmp_path / "gt", cfg, pool=process_pool)
+    assert sorted(df["method"].unique()) == ["idm", "intention-mobil/ground_truth", "mobil"]
+    intent = df[df.method == "intention-mobil/ground_truth"]
+    assert set(intent["state"]) == {"ground_truth"} and set(intent["kind"]) == {"rule"}
+    episodes = df.groupby("method")[["scenario", "ego_id", "episode_seed"]].apply(
+        lambda g: tuple(map(tuple, g.to_numpy())))
+    assert episodes.nunique() == 1  # the same test episodes for every method
+    # idm and mobil keep state base: their rows are the ones of an evaluation without intention-mobil
+    pd.testing.assert_frame_equal(df[df.method != "intention-mobil/ground_truth"].reset_index(drop=True),
+                                  plain.reset_index(drop=True))
+    assert method_label(intent.iloc[0]) == "MOBIL + intentions / Ground-truth TTLC"
+    paths = write_results(df, tmp_path / "gt", figures=False)
+    assert "MOBIL + intentions / Ground-truth TTLC" in paths["methods_md"].read_text()
+    meta = json.loads((tmp_path / "gt" / "evaluation.json").read_text())
+    assert meta["state"] == "ground_truth"
+    assert "state" not in json.loads((tmp_path / "plain" / "evaluation.json").read_text())  # as before
+
+
+def test_intention_mobil_with_predicted_intentions(scenario, checkpoint, process_pool, tmp_path):
+    cfg = eval_config(scenario, episodes=4, rule_based=("intention-mobil",), state="predicted",
+                      predictor_checkpoint=str(checkpoint))
+    df = evaluate.evaluate_runs([], tmp_path, cfg, pool=process_pool)
+    assert list(df["method"].unique()) == ["intention-mobil/predicted"] and len(df) == 4
+
+
+def test_state_is_validated(scenario, tmp_path, capsys):
+    with pytest.raises(ValueError, match=r"EvalConfig.state: rule-based policies \['intention-mobil'\] read"):
+        evaluate.EvalConfig(rule_based=("mobil", "intention-mobil"))
+    with pytest.raises(ValueError, match="unknown StateMode 'truth'"):
+        evaluate.EvalConfig(state="truth")
+    with pytest.raises(ValueError, match="state 'ground_truth' needs traffic 'replay'"):
+        evaluate.EvalConfig(rule_based=("intention-mobil",), state="ground_truth",
+                            rule_env_kwargs=(("traffic", "reactive"),))
+    with pytest.raises(ValueError, match="state 'predicted' needs the TTLC predictor's checkpoint"):
+        evaluate.EvalConfig(rule_based=("intention-mobil",), state="predicted")
+    with pytest.raises(ValueError, match="read with state 'predicted' only"):
+        evaluate.EvalConfig(state="ground_truth", predictor_checkpoint="p.pt")
+    # the CLI says so and exits 2; a missing checkpoint file too
+    common = ["--out", str(tmp_path), "--scenario", str(scenario), "--recordings", "3", "--no-progress"]
+    assert evaluate.main([*common, "--rule-based", "intention-mobil"]) == 2
+    assert "read the neighbours' intentions" in capsys.readouterr().err
+    assert evaluate.main([*common, "--rule-based", "intention-mobil", "--state", "ground_truth",
+                          "--traffic", "reactive"]) == 2
+    assert "needs traffic 'replay'" in capsys.readouterr().err
+    assert evaluate.main([*common, "--rule-based", "intention-mobil", "--state", "predicted",
+                          "--predictor-checkpoint", str(tmp_path / "missing.pt")]) == 2
+    assert "missing.pt not found" in capsys.readouterr().err
