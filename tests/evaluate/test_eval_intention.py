@@ -65,3 +65,12 @@ def test_state_is_validated(scenario, tmp_path, capsys):
     assert evaluate.main([*common, "--rule-based", "intention-mobil", "--state", "predicted",
                           "--predictor-checkpoint", str(tmp_path / "missing.pt")]) == 2
     assert "missing.pt not found" in capsys.readouterr().err
+
+
+def test_cli_runs_the_three_rules_with_ground_truth(scenario, tmp_path, capsys):
+    assert evaluate.main(["--rule-based", "idm,mobil,intention-mobil", "--state", "ground_truth", "--episodes", "4",
+                          "--scenario", str(scenario), "--recordings", "3", "--workers", "1", "--out", str(tmp_path),
+                          "--no-progress", "--no-figures"]) == 0
+    df = pd.read_csv(tmp_path / "episodes.csv", keep_default_na=False)
+    assert df.groupby("method").size().to_dict() == {"idm": 4, "intention-mobil/ground_truth": 4, "mobil": 4}
+    assert "MOBIL + intentions / Ground-truth TTLC" in (tmp_path / "methods.md").read_text()
