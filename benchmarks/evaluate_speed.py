@@ -15,16 +15,23 @@ import argparse
 import tempfile
 import time
 
-from pdrl.experiments import runs as ad
-from pdrl.experiments.evaluate import EvalConfig, episodes_for, evaluate_runs, methods_for, run_episode
+from pdrl.experiments.evaluate import (
+    EvalConfig,
+    episodes_for,
+    evaluate_runs,
+    make_env,
+    make_rule_policy,
+    methods_for,
+    run_episode,
+)
 
 
 def bare_loop(methods, specs) -> tuple[float, int]:
     decisions = 0
     t0 = time.perf_counter()
     for m in methods:
-        env = ad.make_env(m.env_id, dict(m.env_kwargs))
-        policy = ad.make_rule_policy(m.variant, env)
+        env = make_env(m.env_id, dict(m.env_kwargs))
+        policy = make_rule_policy(m.variant, env)
         for spec in specs:
             decisions += run_episode(env, policy, spec)["decisions"]
         env.close()
