@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -26,8 +27,9 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.envs.config import TRAFFIC_MODES, StateMode
 from pdrl.envs.rules import RULES, make_policy
+from pdrl.experiments import partial
 from pdrl.experiments.episodes import EpisodeSpec, episodes_frame, outcome, write_episodes
-from pdrl.experiments.executors import BACKENDS, WorkerPool
+from pdrl.experiments.executors import BACKENDS, MAX_RETRIES, WorkerLost, WorkerPool
 from pdrl.experiments.runs import ENV_ID, Policy, RunInfo, load_agent, read_run
 
 MAX_DECISIONS = 100_000
@@ -36,6 +38,8 @@ RULE_POLICIES = ("idm", "mobil")
 """The rule-based reference policies evaluated by default: keep-lane IDM, MOBIL lane changes."""
 KNOWN_RULES = tuple(RULES)
 """Every rule-based policy evaluation can run (``pdrl.envs.rules.RULES``)."""
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,8 @@ class EvalConfig:
     """Env of the rule-based policies when there is no run to take it from."""
     rule_env_kwargs: tuple[tuple[str, Any], ...] = field(default=())
     progress: bool = True
+    retries: int = MAX_RETRIES
+    """How often a chunk of episodes whose worker process died runs again on a new worker."""
 
     def __post_init__(self) -> None:
         if self.episodes is not None and self.episodes < 1:
@@ -294,9 +300,12 @@ def run_episode(env, policy, spec: EpisodeSpec) -> dict[str, Any]:
     return row
 
 
-def evaluate_chunk(task: tuple[Method, tuple[EpisodeSpec, ...]]) -> list[dict[str, Any]]:
-    """Worker entry point: one method on a chunk of episodes."""
-    m, specs = task
+def evaluate_chunk(task: tuple[Method, tuple[EpisodeSpec, ...]] | tuple[Method, tuple[EpisodeSpec, ...], str]
+                   ) -> list[dict[str, Any]]:
+    """Worker entry point: one method on a chunk of episodes. With a third item (a folder of
+    ``pdrl.experiments.partial``) every finished episode is kept there as soon as it ends."""
+    m, specs = task[0], task[1]
+    keep = Path(task[2]) if len(task) > 2 else None
     env = _env_for(m)
     policy = _policy_for(m, env)
     rows = []
@@ -306,6 +315,9 @@ def evaluate_chunk(task: tuple[Method, tuple[EpisodeSpec, ...]]) -> list[dict[st
                "scenario": spec.scenario, "recording": spec.recording, "ego_id": spec.ego_id,
                "episode_seed": spec.seed}
         row.update(run_episode(env, policy, spec))
+        row = partial.normalise(row)
+        if keep is not None:
+            partial.save(keep, row)
         rows.append(row)
     return rows
 
@@ -313,27 +325,62 @@ def evaluate_chunk(task: tuple[Method, tuple[EpisodeSpec, ...]]) -> list[dict[st
 # --- the driver -------------------------------------------------------------------------------
 
 
-def _chunks(specs: list[EpisodeSpec], n_methods: int, workers: int) -> list[tuple[EpisodeSpec, ...]]:
-    """Episode chunks small enough to balance the workers and move the progress bar."""
+def _chunks(specs: list[EpisodeSpec], total: int, workers: int) -> list[tuple[EpisodeSpec, ...]]:
+    """Episode chunks small enough to balance the workers and move the progress bar (``total``:
+    episodes to play over all methods)."""
     target_tasks = 4 * workers
-    per = max(1, min(25, math.ceil(len(specs) * n_methods / target_tasks)))
+    per = max(1, min(25, math.ceil(total / target_tasks)))
     return [tuple(specs[i:i + per]) for i in range(0, len(specs), per)]
 
 
 def run_evaluation(methods: Sequence[Method], specs: Sequence[EpisodeSpec], cfg: EvalConfig,
-                   pool: WorkerPool | None = None) -> pd.DataFrame:
+                   pool: WorkerPool | None = None, keep_dir: str | Path | None = None) -> pd.DataFrame:
     """Every method on every episode, on ``pool`` (or a pool made from ``cfg``); the
-    per-episode table in canonical order."""
+    per-episode table in canonical order.
+
+    ``keep_dir`` (a ``pdrl.experiments.partial`` folder): every finished episode is kept there,
+    and episodes already kept there are not played again. A chunk whose worker dies runs again
+    on a new worker (``cfg.retries`` times); then a RuntimeError names the method, its run and
+    the episode being played, and the finished episodes stay in ``keep_dir``."""
+    specs = list(specs)
+    folders = {i: partial.method_dir(keep_dir, m) for i, m in enumerate(methods)} if keep_dir else {}
+    kept = {i: partial.load(f, specs) for i, f in folders.items()}
+    missing = [[s for s in specs if s.episode not in kept.get(i, {})] for i in range(len(methods))]
+    n_kept = sum(map(len, kept.values()))
+    if n_kept:
+        log.warning("kept %d finished episodes from %s; playing the %d missing", n_kept, keep_dir,
+                    sum(map(len, missing)))
     own = pool is None
-    pool = pool or WorkerPool(cfg.backend, cfg.workers, cfg.address, cfg.progress)
+    pool = pool or WorkerPool(cfg.backend, cfg.workers, cfg.address, cfg.progress, max_retries=cfg.retries)
     try:
-        chunks = _chunks(list(specs), len(methods), pool.workers)
-        tasks = [(m, c) for m in methods for c in chunks]
-        parts = pool.map(evaluate_chunk, tasks, desc="evaluate", weights=[len(c) for _, c in tasks])
+        tasks: list[Any] = []
+        owner: list[int] = []  # the method index of each task
+        for i, m in enumerate(methods):
+            for c in _chunks(missing[i], sum(map(len, missing)), pool.workers):
+                tasks.append((m, c, str(folders[i])) if folders else (m, c))
+                owner.append(i)
+        try:
+            parts = pool.map(evaluate_chunk, tasks, desc="evaluate", weights=[len(t[1]) for t in tasks])
+        except WorkerLost as exc:
+            raise RuntimeError(_lost_message(tasks[exc.index], exc, keep_dir)) from exc
     finally:
         if own:
             pool.close()
-    return episodes_frame([row for part in parts for row in part])
+    fresh = {(i, r["episode"]): r for i, part in zip(owner, parts, strict=True) for r in part}
+    rows = [kept[i][s.episode] if s.episode in kept.get(i, {}) else fresh[(i, s.episode)]
+            for i in range(len(methods)) for s in specs]
+    return episodes_frame(rows)
+
+
+def _lost_message(task: tuple, exc: WorkerLost, keep_dir: str | Path | None) -> str:
+    m, chunk = task[0], task[1]
+    done = partial.load(Path(task[2]), chunk) if len(task) > 2 else {}
+    spec = next((s for s in chunk if s.episode not in done), chunk[0])
+    who = f"{m.method} seed {m.seed} (run {m.run})" if m.kind == "agent" else f"{m.method} ({m.traffic} traffic)"
+    where = (f"; the finished episodes are kept in {keep_dir}: run the same evaluation again to play only "
+             "the missing ones" if keep_dir else "")
+    return (f"a worker died {exc.deaths} times while playing {who}, episode {spec.episode} (scenario "
+            f"{spec.scenario}, ego {spec.ego_id}, reset seed {spec.seed}) [{exc}]; gave up{where}")
 
 
 def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: EvalConfig | None = None,
@@ -347,17 +394,18 @@ def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: Eval
     cfg = EvalConfig(**{**(asdict(cfg) if cfg else {}), **overrides})
     methods = methods_for(run_dirs, cfg)
     specs = episodes_for(methods, cfg)
-    df = run_evaluation(methods, specs, cfg, pool)
     out = Path(out_dir)
+    df = run_evaluation(methods, specs, cfg, pool, keep_dir=partial.partial_dir(out))
     write_episodes(df, out)
     with atomic_file(out / "episode_list.csv") as fh:
         pd.DataFrame([asdict(s) for s in specs]).to_csv(fh, index=False, lineterminator="\n")
-    meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "workers", "backend", "address")}
+    meta = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "workers", "backend", "address", "retries")}
     meta.update(runs=[str(d) for d in run_dirs], scenarios=sorted({s.scenario for s in specs}),
                 methods=[m.method + (f" seed {m.seed}" if m.kind == "agent" else "") for m in methods])
     with atomic_file(out / "evaluation.json") as fh:
         json.dump(meta, fh, indent=2, sort_keys=True, default=str)
         fh.write("\n")
+    partial.remove(partial.partial_dir(out))  # everything is in episodes.csv now
     return df
 
 
