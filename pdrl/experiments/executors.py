@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import tempfile
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -115,7 +116,7 @@ class WorkerPool:
                   dynamic_ncols=True) as bar:
             if self.backend == "process":
                 return self._map_process(fn, tasks, bar, weights)
-            return self._map_ray(fn, tasks, bar, weights)
+            return self._map_ray(fn, tasks, bar, weights, desc)
 
     def _map_process(self, fn, tasks, bar, weights) -> list[Any]:
         results: list[Any] = [None] * len(tasks)
@@ -201,7 +202,7 @@ class WorkerPool:
         self._ray = ray
         return ray
 
-    def _map_ray(self, fn, tasks, bar, weights) -> list[Any]:
+    def _map_ray(self, fn, tasks, bar, weights, desc: str = "tasks") -> list[Any]:
         ray = self._ray or self._start_ray()
         # Ray runs a task again by itself when its worker process or node dies (max_retries);
         # an exception raised by the task is not retried.
@@ -228,6 +229,8 @@ class WorkerPool:
                 ray.cancel(ref, force=True)
             raise
         self.task_nodes = nodes
+        log.info("ray: %s, %d tasks on %s", desc, len(tasks), ", ".join(
+            f"node {n[:8]} x{k}" for n, k in sorted(Counter(nodes).items())))
         return results
 
 

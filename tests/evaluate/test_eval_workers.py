@@ -1,0 +1,152 @@
+"""Dead workers: a real ``kill -9`` of a real worker process, in the pool and in a real evaluation.
+
+The evaluation must go on (the chunk runs again on a new worker) and give the bytes of an
+undisturbed evaluation; a chunk whose worker keeps dying stops with an error naming the run and
+the episode, and the rerun plays only the episodes that were not finished."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pdrl.experiments import partial
+from pdrl.experiments.evaluate import evaluate_runs
+from pdrl.experiments.executors import WorkerLost, WorkerPool
+from tests.evaluate.conftest import eval_config
+
+
+def _die_once(task):
+    """Kill this worker the first time task ``x`` runs (a flag file remembers it)."""
+    flag_dir, x, victim = task
+    flag = Path(flag_dir, f"{x}.died")
+    if x == victim and not flag.exists():
+        flag.write_text(str(os.getpid()))
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.2)
+    return x * x
+
+
+def _die_always(task):
+    _, x, victim = task
+    if x == victim:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.2)
+    return x
+
+
+def test_pool_runs_a_killed_task_again(tmp_path, caplog):
+    tasks = [(str(tmp_path), x, 2) for x in range(6)]
+    with caplog.at_level(logging.WARNING), WorkerPool("process", workers=2, progress=False) as pool:
+        assert pool.map(_die_once, tasks) == [x * x for x in range(6)]
+        assert pool.map(_die_once, tasks) == [x * x for x in range(6)]  # the rebuilt pool is kept
+    assert (tmp_path / "2.died").exists()
+    assert "a worker died running task 2 (worker pid" in caplog.text and "SIGKILL" in caplog.text
+
+
+def test_pool_gives_up_on_a_task_that_keeps_killing_its_worker(tmp_path):
+    with WorkerPool("process", workers=2, progress=False, max_retries=1) as pool:
+        with pytest.raises(WorkerLost, match=r"task 3: its worker process died 2 time\(s\).*SIGKILL") as err:
+            pool.map(_die_always, [(str(tmp_path), x, 3) for x in range(6)])
+        assert err.value.index == 3  # not the tasks whose workers the broken pool stopped
+        assert pool.map(abs, [-1, -2]) == [1, 2]  # and the pool works again
+
+
+class Killer(threading.Thread):
+    """``kill -9`` the worker playing a task of ``pool``, once at least one episode is kept in
+    ``out``: the first task seen running (``times`` kills of that same task, each on its new
+    worker), so the kills land in the middle of real episodes."""
+
+    def __init__(self, pool: WorkerPool, out: Path, times: int) -> None:
+        super().__init__(daemon=True)
+        self.pool, self.out, self.times = pool, out, times
+        self.killed: list[int] = []
+        self.target: str | None = None
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set() and len(self.killed) < self.times:
+            time.sleep(0.05)
+            running = self.pool.running_dir
+            if running is None or not any(partial.partial_dir(self.out).glob("*/*.json")):
+                continue
+            for marker in sorted(running.glob("[0-9]*")):
+                if self.target not in (None, marker.name):
+                    continue
+                try:
+                    pid = int(marker.read_text())
+                except (OSError, ValueError):
+                    continue
+                if pid in self.killed:
+                    continue
+                time.sleep(0.1)  # into its chunk
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    continue
+                self.target = marker.name
+                self.killed.append(pid)
+                break
+
+
+def test_evaluation_survives_a_killed_worker(tmp_path, trained_runs, scenario, evaluated, process_pool, caplog):
+    """The same evaluation as the ``evaluated`` fixture's, with one of its two workers killed
+    during an episode: the same bytes in the per-episode file."""
+    out = tmp_path / "out"
+    killer = Killer(process_pool, out, times=1)
+    killer.start()
+    try:
+        with caplog.at_level(logging.WARNING):
+            evaluate_runs(trained_runs, out, eval_config(scenario), pool=process_pool)
+    finally:
+        killer.stop.set()
+        killer.join()
+    assert len(killer.killed) == 1, "the worker was not killed during the evaluation"
+    assert "a worker died running task" in caplog.text and "SIGKILL" in caplog.text
+    ref = evaluated[0]
+    for name in ("episodes.csv", "episode_list.csv"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    assert not partial.partial_dir(out).exists()  # the kept episodes are in episodes.csv now
+
+
+def test_worker_dying_again_and_again_stops_then_the_rerun_plays_only_the_rest(
+        tmp_path, trained_runs, scenario, evaluated, caplog):
+    """A chunk whose worker dies every time: after the retries, an error naming the run and the
+    episode; the finished episodes stay, and a rerun plays only the missing ones and gives the
+    undisturbed numbers."""
+    out = tmp_path / "out"
+    runs = trained_runs[:2]
+    cfg = eval_config(scenario, rule_based=("idm",), retries=1)
+    with WorkerPool("process", workers=2, progress=False, max_retries=1) as pool:
+        killer = Killer(pool, out, times=2)
+        killer.start()
+        try:
+            with pytest.raises(RuntimeError) as err:
+                evaluate_runs(runs, out, cfg, pool=pool)
+        finally:
+            killer.stop.set()
+            killer.join()
+    msg = str(err.value)
+    assert len(killer.killed) == 2
+    assert "a worker died 2 times while playing " in msg and ", episode " in msg and "scenario 03-" in msg
+    assert "(run " in msg or "(replay traffic)" in msg
+    assert "run the same evaluation again" in msg
+    kept = list(partial.partial_dir(out).glob("*/*.json"))
+    total = 3 * len(set(evaluated[1]["episode"]))
+    assert 0 < len(kept) < total
+    assert not (out / "episodes.csv").exists()
+
+    with caplog.at_level(logging.WARNING):
+        df = evaluate_runs(runs, out, cfg, workers=2)  # a fresh pool of its own
+    assert f"kept {len(kept)} finished episodes" in caplog.text
+    assert f"playing the {total - len(kept)} missing" in caplog.text
+    ref = evaluated[1]
+    ref = ref[ref["run"].isin([Path(r).name for r in runs]) | (ref["method"] == "idm")].reset_index(drop=True)
+    pd.testing.assert_frame_equal(df, ref)
+    assert not partial.partial_dir(out).exists()
