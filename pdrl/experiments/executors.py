@@ -131,7 +131,7 @@ class WorkerPool:
                         self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
                                                          mp_context=multiprocessing.get_context("spawn"))
                     futures = {self._pool.submit(_tracked_call, fn, tasks[i], i, running): i for i in sorted(todo)}
-                    broken = False
+                    broken = got = False
                     try:
                         for fut in as_completed(futures):
                             i = futures[fut]
@@ -140,6 +140,7 @@ class WorkerPool:
                                 continue
                             results[i] = fut.result()
                             todo.discard(i)
+                            got = True
                             bar.update(weights[i])
                     except BaseException:
                         for fut in futures:
@@ -147,11 +148,12 @@ class WorkerPool:
                         raise
                     if broken:
                         charged = self._after_break(Path(running))
+                        idle_breaks = 0 if charged or got else idle_breaks + 1
                         if not charged:
-                            idle_breaks += 1
                             if idle_breaks > self.max_retries:
-                                raise RuntimeError(f"worker processes died {idle_breaks} times before "
-                                                   "running any task")
+                                raise RuntimeError(f"worker processes died {idle_breaks} times in a row "
+                                                   "without running a task")
+                            log.warning("a worker died between tasks; starting new workers")
                         for i, detail in charged.items():
                             deaths[i] += 1
                             if deaths[i] > self.max_retries:
@@ -212,8 +214,9 @@ class WorkerPool:
         results: list[Any] = [None] * len(tasks)
         nodes = [""] * len(tasks)
         pending = list(refs)
-        lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-                ray.exceptions.OutOfMemoryError, ray.exceptions.LocalRayletDiedError)
+        lost = tuple(getattr(ray.exceptions, name) for name in (
+            "WorkerCrashedError", "NodeDiedError", "OutOfMemoryError", "LocalRayletDiedError")
+            if hasattr(ray.exceptions, name))
         try:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)

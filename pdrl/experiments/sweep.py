@@ -30,7 +30,7 @@ from pdrl.agents import AgentConfig, canonical_variant, variant_names
 from pdrl.agents.callbacks import find_checkpoint
 from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode, check_modes
 from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
-from pdrl.experiments.executors import BACKENDS, WorkerPool
+from pdrl.experiments.executors import BACKENDS, WorkerLost, WorkerPool
 from pdrl.experiments.results import write_results
 from pdrl.experiments.runs import flatten_config
 from pdrl.experiments.train import TrainConfig, TrainError, config_from_json, train
@@ -246,7 +246,13 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, eval_cfg: EvalConfig | None
     own = pool is None
     pool = pool or WorkerPool(backend, workers, address, progress)
     try:
-        run_dirs = pool.map(train_cell, [(c, cfg.reuse) for c in cells], desc="train")
+        try:
+            run_dirs = pool.map(train_cell, [(c, cfg.reuse) for c in cells], desc="train")
+        except WorkerLost as exc:
+            c = cells[exc.index]
+            raise RuntimeError(f"a worker died {exc.deaths} times while training {c.variant}/{c.state} seed "
+                               f"{c.seed} [{exc}]; gave up. The finished cells are kept in {cfg.runs_dir}: "
+                               "run the same sweep again to train only the others") from exc
         df = evaluate_runs(run_dirs, out_dir, eval_cfg, pool=pool)
     finally:
         if own:

@@ -20,6 +20,7 @@ from pdrl.experiments import partial
 from pdrl.experiments.evaluate import evaluate_runs
 from pdrl.experiments.executors import WorkerLost, WorkerPool
 from tests.evaluate.conftest import eval_config
+from tests.evaluate.test_eval_sweep import _same_numbers, _sweep
 
 
 def _die_once(task):
@@ -63,9 +64,9 @@ class Killer(threading.Thread):
     ``out``: the first task seen running (``times`` kills of that same task, each on its new
     worker), so the kills land in the middle of real episodes."""
 
-    def __init__(self, pool: WorkerPool, out: Path, times: int) -> None:
+    def __init__(self, pool: WorkerPool, out: Path | None, times: int, delay: float = 0.1) -> None:
         super().__init__(daemon=True)
-        self.pool, self.out, self.times = pool, out, times
+        self.pool, self.out, self.times, self.delay = pool, out, times, delay
         self.killed: list[int] = []
         self.target: str | None = None
         self.stop = threading.Event()
@@ -74,7 +75,8 @@ class Killer(threading.Thread):
         while not self.stop.is_set() and len(self.killed) < self.times:
             time.sleep(0.05)
             running = self.pool.running_dir
-            if running is None or not any(partial.partial_dir(self.out).glob("*/*.json")):
+            if running is None or (self.out is not None
+                                   and not any(partial.partial_dir(self.out).glob("*/*.json"))):
                 continue
             for marker in sorted(running.glob("[0-9]*")):
                 if self.target not in (None, marker.name):
@@ -85,7 +87,7 @@ class Killer(threading.Thread):
                     continue
                 if pid in self.killed:
                     continue
-                time.sleep(0.1)  # into its chunk
+                time.sleep(self.delay)  # into its task
                 try:
                     os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:
@@ -150,3 +152,21 @@ def test_worker_dying_again_and_again_stops_then_the_rerun_plays_only_the_rest(
     ref = ref[ref["run"].isin([Path(r).name for r in runs]) | (ref["method"] == "idm")].reset_index(drop=True)
     pd.testing.assert_frame_equal(df, ref)
     assert not partial.partial_dir(out).exists()
+
+
+def test_sweep_survives_a_worker_killed_while_training(tmp_path, scenario, evaluated, caplog):
+    """kill -9 of a worker in the middle of training a cell: the cell trains again on a new worker
+    and the sweep gives the numbers of the runs trained in the test process."""
+    with WorkerPool("process", workers=2, progress=False) as pool:
+        killer = Killer(pool, None, times=1, delay=0.5)
+        killer.start()
+        try:
+            with caplog.at_level(logging.WARNING):
+                run_dirs, df, _ = _sweep(tmp_path, scenario, "process", 2, pool=pool)
+        finally:
+            killer.stop.set()
+            killer.join()
+    assert len(killer.killed) == 1
+    assert "a worker died running task " in caplog.text  # a cell, while training (not between tasks)
+    assert len(run_dirs) == 2 and all(Path(d, "final_model.zip").exists() for d in run_dirs)
+    _same_numbers(df, evaluated[1])
