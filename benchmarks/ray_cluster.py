@@ -26,6 +26,7 @@ import contextlib
 import logging
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -154,6 +155,8 @@ def _stop(procs: list[subprocess.Popen], temp: Path) -> None:
         time.sleep(0.5)  # killed processes take a moment to go
     if left:
         print(f"warning: Ray processes still running: {sorted(left)}", file=sys.stderr)
+    else:
+        shutil.rmtree(temp, ignore_errors=True)  # the session's logs (the nodes' own are in log_dir)
 
 
 def _ours(temp: Path, sessions: set[int]) -> set[int]:
