@@ -24,7 +24,14 @@ from highd2sumo import schema
 
 LATERAL_THRESHOLD = 0.2
 """Lateral speed (m/s) above which a vehicle counts as changing lanes."""
-_TRACK_COLUMNS = ["frame", "id", "y", "height", "yVelocity", "dhw", "thw", "precedingId", "laneId"]
+_TRACK_COLUMNS = [
+    "frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "dhw", "thw",
+    "precedingId", "followingId", "laneId",
+]  # fmt: skip
+THW_BIN = 0.1
+"""Bin width (s) of the THW histograms whose mode is reported."""
+SPEED_BIN = 5.0
+"""Bin width (km/h) of the per-vehicle speed histograms whose mode is reported."""
 _PCTS = (5, 25, 50, 75, 95)
 
 
@@ -46,6 +53,11 @@ class RecordingStats:
     traveled: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per-vehicle distance (m)
     dhw: np.ndarray = field(default_factory=lambda: np.zeros(0))  # m
     thw: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s
+    cut_thw: np.ndarray = field(default_factory=lambda: np.zeros(0))  # new-follower THW per lane change (s)
+    cut_speed: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the follower's speed then (m/s)
+    cut_left: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # the change was to the left
+    lane_speed_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per lane from the right (m/s)
+    lane_rows: np.ndarray = field(default_factory=lambda: np.zeros(0))  # frames per lane from the right
 
     @property
     def truck_share(self) -> float:
@@ -108,6 +120,68 @@ def lane_change_durations(tracks: pd.DataFrame, threshold: float = LATERAL_THRES
     return np.concatenate(out) if out else np.zeros(0)
 
 
+def histogram_mode(values: np.ndarray, width: float) -> float:
+    """Centre of the most populated bin ``[k * width, (k + 1) * width)`` (NaN if empty)."""
+    values = np.asarray(values, float)
+    if len(values) == 0:
+        return float("nan")
+    k = np.floor(values / width + 1e-9).astype(np.int64)
+    ks, counts = np.unique(k, return_counts=True)
+    return float((ks[np.argmax(counts)] + 0.5) * width)
+
+
+def share_below(values: np.ndarray, limit: float) -> float:
+    """Share of ``values`` strictly below ``limit`` (NaN if empty)."""
+    values = np.asarray(values, float)
+    return float((values < limit).mean()) if len(values) else float("nan")
+
+
+def lanes_from_right(lane_id: np.ndarray, direction: np.ndarray, n_upper: int, n_lower: int) -> np.ndarray:
+    """Lane index counted from the right in the direction of travel (0 = rightmost).
+
+    ``n_upper`` / ``n_lower``: number of markings of each carriageway. Direction 1
+    (upper, drives -x) has its rightmost lane at the top (laneId 2); direction 2
+    (lower) at the bottom (laneId n_upper + n_lower).
+    """
+    return np.where(direction == 1, lane_id - 2, n_upper + n_lower - lane_id)
+
+
+def new_follower_headways(tracks: pd.DataFrame, direction: dict[int, int] | pd.Series):
+    """(thw, follower speed, to the left) of every lane change with a follower in the new lane.
+
+    See the module doc: first frame in the new lane, gap from the changer's rear to
+    the follower's front over the follower's |xVelocity|.
+    """
+    t = tracks.sort_values(["id", "frame"], kind="stable")
+    ids = t["id"].to_numpy()
+    lane = t["laneId"].to_numpy()
+    n = len(t)
+    empty = (np.zeros(0), np.zeros(0), np.zeros(0, bool))
+    if n < 2:
+        return empty
+    change = np.zeros(n, bool)
+    change[1:] = (ids[1:] == ids[:-1]) & (lane[1:] != lane[:-1])
+    follower = t["followingId"].to_numpy()
+    ev = np.flatnonzero(change & (follower > 0))
+    if len(ev) == 0:
+        return empty
+    frame = t["frame"].to_numpy()
+    key = pd.MultiIndex.from_arrays([frame, ids])
+    pos = key.get_indexer(pd.MultiIndex.from_arrays([frame[ev], follower[ev]]))
+    ok = pos >= 0
+    ev, pos = ev[ok], pos[ok]
+    x = t["x"].to_numpy(float)
+    w = t["width"].to_numpy(float)
+    d = pd.Series(direction).reindex(ids[ev]).to_numpy()
+    # direction 2 drives +x (rear = x), direction 1 drives -x (rear = x + width)
+    gap = np.where(d == 2, x[ev] - (x[pos] + w[pos]), x[pos] - (x[ev] + w[ev]))
+    v = np.abs(t["xVelocity"].to_numpy(float)[pos])
+    keep = v > 0.5
+    step = lane[ev] - lane[ev - 1]
+    left = np.where(d == 2, step < 0, step > 0)  # direction 2: left is up (laneId falls)
+    return gap[keep] / v[keep], v[keep], left[keep]
+
+
 def recording_stats(root: Path, recording: int) -> RecordingStats:
     """Statistics of one recording under ``root`` (a HighD root holding ``data/``)."""
     files = schema.recording_files(root, recording)
@@ -143,6 +217,12 @@ def recording_stats(root: Path, recording: int) -> RecordingStats:
     has = tracks["precedingId"].to_numpy() > 0
     st.dhw = tracks["dhw"].to_numpy(float)[has]
     st.thw = tracks["thw"].to_numpy(float)[has]
+    st.cut_thw, st.cut_speed, st.cut_left = new_follower_headways(tracks, info["drivingDirection"])
+    k = lanes_from_right(tracks["laneId"].to_numpy(), direction, len(upper), len(lower))
+    n_lanes = max(len(upper), len(lower)) - 1
+    k = np.clip(k, 0, n_lanes - 1)
+    st.lane_rows = np.bincount(k, minlength=n_lanes).astype(float)
+    st.lane_speed_sum = np.bincount(k, weights=np.abs(tracks["xVelocity"].to_numpy(float)), minlength=n_lanes)
     return st
 
 
@@ -163,6 +243,15 @@ def pooled(parts: list[RecordingStats]) -> RecordingStats:
     total.traveled = np.concatenate([p.traveled for p in parts] or [np.zeros(0)])
     total.dhw = np.concatenate([p.dhw for p in parts] or [np.zeros(0)])
     total.thw = np.concatenate([p.thw for p in parts] or [np.zeros(0)])
+    total.cut_thw = np.concatenate([p.cut_thw for p in parts] or [np.zeros(0)])
+    total.cut_speed = np.concatenate([p.cut_speed for p in parts] or [np.zeros(0)])
+    total.cut_left = np.concatenate([p.cut_left for p in parts] or [np.zeros(0, bool)])
+    width = max((len(p.lane_rows) for p in parts), default=0)
+    total.lane_rows = np.zeros(width)
+    total.lane_speed_sum = np.zeros(width)
+    for p in parts:  # lane k from the right pooled over 2- and 3-lane recordings
+        total.lane_rows[: len(p.lane_rows)] += p.lane_rows
+        total.lane_speed_sum[: len(p.lane_speed_sum)] += p.lane_speed_sum
     return total
 
 
@@ -195,6 +284,91 @@ def _ms(values: np.ndarray, scale: float = 1.0) -> str:
     if len(values) == 0:
         return "-"
     return f"{values.mean() * scale:.1f} ± {values.std() * scale:.1f}"
+
+
+def _pct(share: float) -> str:
+    return "-" if share != share else f"{100 * share:.1f}"
+
+
+def lane_mean_speeds(s: RecordingStats) -> np.ndarray:
+    """Mean speed (m/s, over frames) per lane from the right; NaN for an empty lane."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return s.lane_speed_sum / s.lane_rows
+
+
+def _lane_names(n: int) -> list[str]:
+    return {1: ["right"], 2: ["right", "left"], 3: ["right", "middle", "left"]}.get(
+        n, [f"lane {k + 1} from right" for k in range(n)]
+    )
+
+
+def _q2(values: np.ndarray, p: float) -> str:
+    return f"{np.percentile(values, p):.2f}" if len(values) else "-"
+
+
+def _headway_row(name: str, values: np.ndarray) -> list[str]:
+    mode = histogram_mode(values, THW_BIN)
+    return [
+        name, str(len(values)), _q2(values, 50), "-" if mode != mode else f"{mode:.2f}",
+        _pct(share_below(values, 1.0)), _pct(share_below(values, 0.5)),
+    ] + [_q2(values, p) for p in (5, 25, 75, 95)]  # fmt: skip
+
+
+SPEED_BANDS_KMH = ((60, 90), (90, 110), (110, 130), (130, 150), (150, 200))
+"""Follower-speed bands (km/h) of the new-follower THW medians (the highD paper plots them by speed)."""
+
+
+def behaviour_tables(total: RecordingStats) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The headway, cut-in, lane-speed and speed-mode tables (issue #11's quantities)."""
+    kmh = 3.6
+    hw_header = [
+        "quantity", "n", "median s", "mode s (0.1 s bins)", "< 1 s %", "< 0.5 s %", "p5", "p25", "p75", "p95",
+    ]  # fmt: skip
+    hw_rows = [
+        _headway_row("THW, rows with a preceding vehicle", total.thw),
+        _headway_row("new-follower THW at lane changes", total.cut_thw),
+        _headway_row("  changes to the left", total.cut_thw[total.cut_left]),
+        _headway_row("  changes to the right", total.cut_thw[~total.cut_left]),
+    ]
+    band_rows = []
+    for lo, hi in SPEED_BANDS_KMH:
+        sel = (total.cut_speed * kmh >= lo) & (total.cut_speed * kmh < hi)
+        band_rows.append([f"{lo}-{hi}", str(int(sel.sum())), _q2(total.cut_thw[sel], 50)])
+    lanes = lane_mean_speeds(total)
+    names = _lane_names(len(lanes))
+    lane_rows = [
+        [nm, f"{100 * r / max(total.lane_rows.sum(), 1):.1f}", "-" if v != v else f"{v * kmh:.1f}"]
+        for nm, r, v in zip(names, total.lane_rows, lanes, strict=True)
+    ]
+    increasing = bool(len(lanes) > 1 and np.all(np.diff(lanes) > 0))
+    lane_rows.append(["strictly increasing right -> left", "", "yes" if increasing else "no"])
+    allv = np.concatenate([total.speed.get(c, np.zeros(0)) for c in schema.CLASSES])
+    speed_rows = []
+    for name, v in [*((c, total.speed.get(c, np.zeros(0))) for c in schema.CLASSES), ("all", allv)]:
+        mode = histogram_mode(v * kmh, SPEED_BIN)
+        speed_rows.append(
+            [
+                name,
+                str(len(v)),
+                "-" if not len(v) else f"{v.mean() * kmh:.1f}",
+                "-" if mode != mode else f"{mode:.1f}",
+            ]
+        )
+    per100 = [
+        ["laneId changes (numLaneChanges)", str(total.lane_changes),
+         f"{100 * total.lane_changes / total.vehicles:.1f}" if total.vehicles else "-"],
+        ["complete lane changes (lateral motion measured)", str(len(total.lc_durations)),
+         f"{100 * len(total.lc_durations) / total.vehicles:.1f}" if total.vehicles else "-"],
+    ]  # fmt: skip
+    return [
+        ("Time headways: following vehicles and new followers at lane changes, all recordings", hw_header, hw_rows),
+        ("Median new-follower THW by the follower's speed (km/h)", ["follower km/h", "n", "median THW s"], band_rows),
+        ("Mean speed per lane, counted from the right in the direction of travel (over frames)",
+         ["lane", "frames %", "mean km/h"], lane_rows),
+        (f"Per-vehicle mean speed per class (km/h; mode in {SPEED_BIN:g} km/h bins)",
+         ["class", "vehicles", "mean", "mode"], speed_rows),
+        ("Lane changes per 100 vehicles", ["counted as", "n", "per 100 vehicles"], per100),
+    ]  # fmt: skip
 
 
 def tables(
@@ -244,6 +418,7 @@ def tables(
         ("Per recording", header, per_rec),
         ("Speed per class (per-vehicle mean, km/h), all recordings", ["class", *dist_header[1:]], speed_rows),
         ("Lane changes and headways, all recordings", dist_header, other_rows),
+        *behaviour_tables(total),
     ]
 
 

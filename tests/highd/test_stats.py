@@ -68,3 +68,69 @@ def test_lane_change_duration_from_lateral_motion():
     assert sorted(durations) == pytest.approx([4.0, 4.0], abs=0.1)
     # lateral motion without a lane change is not a lane change
     assert len(stats.lane_change_durations(_track(4, y, np.full(len(y), 3)))) == 0
+
+
+def test_histogram_mode_and_shares():
+    thw = np.array([0.31, 0.95, 0.91, 0.99, 1.02, 1.5, 2.4, 0.45])
+    assert stats.histogram_mode(thw, 0.1) == pytest.approx(0.95)  # bin [0.9, 1.0)
+    assert stats.share_below(thw, 1.0) == pytest.approx(5 / 8)
+    assert stats.share_below(thw, 0.5) == pytest.approx(2 / 8)
+    assert np.isnan(stats.histogram_mode(np.zeros(0), 0.1)) and np.isnan(stats.share_below(np.zeros(0), 1))
+    kmh = np.array([79.0, 81.0, 82.0, 118.0, 121.0, 122.0, 123.0])
+    assert stats.histogram_mode(kmh, 5.0) == pytest.approx(122.5)
+
+
+def test_lanes_from_right():
+    # 3 + 3 lanes: upper carriageway (direction 1) lanes 2-4, right lane on top;
+    # lower (direction 2) lanes 6-8, right lane at the bottom
+    lane = np.array([2, 3, 4, 6, 7, 8])
+    d = np.array([1, 1, 1, 2, 2, 2])
+    assert list(stats.lanes_from_right(lane, d, 4, 4)) == [0, 1, 2, 2, 1, 0]
+    assert list(stats.lanes_from_right(np.array([2, 3, 5, 6]), np.array([1, 1, 2, 2]), 3, 3)) == [0, 1, 1, 0]
+
+
+def _cut_in(direction: int) -> tuple[pd.DataFrame, float]:
+    """A changer (id 1) crosses into the lane of a follower (id 2) at frame 3."""
+    v_f = 30.0
+    gap = 24.0  # changer's rear to the follower's front, first frame in the new lane
+    rows = []
+    for f in range(1, 6):
+        new = f >= 3
+        if direction == 2:  # drives +x: rear = x; left = smaller laneId
+            lane1 = 6 if new else 7
+            x1, x2 = 100.0 + 28 * f, 100.0 + 28 * 3 - gap - 5.0 + v_f * (f - 3) / 25
+        else:  # drives -x: rear = x + width; left = larger laneId
+            lane1 = 3 if new else 2
+            x1, x2 = 300.0 - 28 * f, 300.0 - 28 * 3 + 4.0 + gap - v_f * (f - 3) / 25
+        sign = 1 if direction == 2 else -1
+        rows.append(dict(frame=f, id=1, x=x1, width=4.0, xVelocity=sign * 28.0, laneId=lane1,
+                         followingId=2 if new else 0))  # fmt: skip
+        rows.append(dict(frame=f, id=2, x=x2, width=5.0, xVelocity=sign * v_f, laneId=6 if direction == 2 else 3,
+                         followingId=0))  # fmt: skip
+    return pd.DataFrame(rows), gap / v_f
+
+
+@pytest.mark.parametrize("direction", [1, 2])
+def test_new_follower_headway_at_a_cut_in(direction):
+    tracks, expected = _cut_in(direction)
+    thw, v, left = stats.new_follower_headways(tracks, {1: direction, 2: direction})
+    assert thw == pytest.approx([expected], abs=1e-9)
+    assert v == pytest.approx([30.0]) and list(left) == [True]
+    # no follower in the new lane: no sample
+    alone = tracks[tracks["id"] == 1].assign(followingId=0)
+    assert len(stats.new_follower_headways(alone, {1: direction})[0]) == 0
+
+
+def test_behaviour_tables_on_a_generated_folder(root, capsys):
+    parts, total = stats.summarise(root)
+    lanes = stats.lane_mean_speeds(total)
+    assert len(lanes) == 3 and total.lane_rows.sum() == sum(
+        len(pd.read_csv(schema.recording_files(root, r)["tracks"], engine="pyarrow", usecols=["id"]))
+        for r in (1, 2)
+    )
+    assert len(total.cut_thw) == len(total.cut_speed) == len(total.cut_left) > 0
+    assert (total.cut_thw > 0).all()
+    assert cli_main(["stats", str(root)]) == 0
+    out = capsys.readouterr().out
+    for text in ("mode s", "new-follower THW", "< 0.5 s %", "middle", "strictly", "Truck"):
+        assert text in out, text
