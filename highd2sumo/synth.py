@@ -13,11 +13,15 @@ columns (neighbours, dhw, thw, ttc, laneId, meta files) come from
 
 Traffic (see docs/synthetic.md for the published HighD figures it aims at):
 cars and trucks with HighD-like sizes and desired speeds, trucks mostly
-entering on the right lane, IDM car following, LC2013 lane changing with
-keep-right, gradual lane changes (``--lanechange.duration`` with a per-vehicle
-lateral speed: durations around a per-carriageway median of 4.5-5.5 s, smoothed
-at start and end) plus a small lateral wander, and a density drawn
-per recording from free flow to dense. Everything random comes from
+entering on the right lane, heterogeneous drivers in their own vTypes: IDM car
+following (acceleration exponent 8, log-normal desired time headways around
+0.8 s for cars, so that followers sit at HighD's ~1 s gaps with a tail of
+tailgaters), LC2013 lane changing with per-driver assertiveness (the gaps
+accepted in front of a new follower), speed gain and keep-right, gradual lane
+changes (``--lanechange.duration`` with a per-vehicle lateral speed: durations
+around a per-carriageway median of 4.5-5.5 s, smoothed at start and end), a
+drift towards the line before the move for a share of drivers, a small
+lateral wander, and a density drawn per recording from free flow to dense. Everything random comes from
 ``numpy.random.default_rng(seed + recording)`` and SUMO's ``--seed``; the same
 seed gives byte-identical files.
 """
@@ -55,6 +59,33 @@ ENTRY_SPREAD = 400.0
 """Vehicles enter at a random point of the first ENTRY_SPREAD m of the edge (x from -1000 m)."""
 TRUCKS_ON_RIGHT = 0.92
 """Share of trucks entering on the rightmost lane (the others on the next one)."""
+MIN_LANE_WIDTH = 3.6
+"""Narrowest lane of a recording's markings (m; drawn in 3.6-3.95)."""
+DRIFT_SHARE_CAR = 0.6
+"""Share of car drivers who drift towards the line before a lane change (our choice)."""
+DRIFT_SHARE_TRUCK = 0.3
+"""Share of truck drivers who do so."""
+DRIFT_AMPLITUDE = (0.2, 0.5)
+"""Range (m) of a drifting driver's lateral offset towards the line at the start of the move."""
+DRIFT_LEAD_TIME = (1.0, 3.0)
+"""Range (s) of how long before the lateral move the drift starts."""
+DRIFT_MARGIN = 0.15
+"""The drift stops this far (m) inside the lane line (box edge, with the driver's wander)."""
+IDM_DELTA = 8.0
+"""IDM acceleration exponent (SUMO's default 4). With 4 a driver following a leader a
+little slower than its own desired speed keeps a gap far above ``tau`` (the free-road
+term (v/v0)^delta still brakes it); 8 keeps followers near their desired headway."""
+CAR_TAU = (0.8, 0.4, 0.25)
+"""Cars' desired time headway tau (s): median, log-normal sigma, lower clip (upper 3 s)."""
+TRUCK_TAU = (1.7, 0.13, 0.6)
+"""Trucks' tau: median, log-normal sigma, lower clip."""
+CAR_ASSERTIVE = (1.0, 10.0)
+"""Cars' LC2013 lcAssertive range (uniform): the follower's secure gap a driver accepts is
+divided by it. Trucks 1."""
+CAR_SPEED_GAIN = (0.8, 2.5)
+"""Cars' LC2013 lcSpeedGain range (uniform). Trucks 0.1-0.6."""
+CAR_KEEP_RIGHT = (0.3, 1.2)
+"""Cars' LC2013 lcKeepRight range (uniform). Trucks 2-4."""
 _WEEKDAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 
 
@@ -132,7 +163,7 @@ def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) ->
     rng = np.random.default_rng(seed + recording)
     location = int(rng.integers(1, 7))
     # markings: HighD-like positions (upper ~8.5-19.9 m, lower ~24.0-35.4 m for 3 lanes)
-    lane_w = rng.uniform(3.6, 3.95)
+    lane_w = rng.uniform(MIN_LANE_WIDTH, 3.95)
     top = rng.uniform(8.2, 8.8)
     median = rng.uniform(3.6, 4.6)
     upper = top + lane_w * np.arange(lanes + 1) + rng.normal(0, 0.04, lanes + 1)
@@ -197,18 +228,28 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
     else:
         car_v = rng.normal(38.0, 5.5, n)
     v0 = np.where(truck, np.clip(rng.normal(25.0, 1.0, n), 22.2, 27.8), np.clip(car_v, 24.0, 55.0))
-    tau = np.where(truck, rng.uniform(1.3, 2.1, n), rng.uniform(0.8, 1.7, n))
+    # desired time headway: log-normal per driver (a few tailgaters below 0.5 s)
+    tau = np.where(
+        truck,
+        np.clip(TRUCK_TAU[0] * np.exp(rng.normal(0.0, TRUCK_TAU[1], n)), TRUCK_TAU[2], 3.0),
+        np.clip(CAR_TAU[0] * np.exp(rng.normal(0.0, CAR_TAU[1], n)), CAR_TAU[2], 3.0),
+    )
     accel = np.where(truck, rng.uniform(0.5, 1.0, n), rng.uniform(1.4, 2.6, n))
     decel = np.where(truck, rng.uniform(2.5, 3.5, n), rng.uniform(3.0, 4.5, n))
-    speed_gain = np.where(truck, rng.uniform(0.1, 0.6, n), rng.uniform(1.0, 3.5, n))
-    assertive = np.where(truck, 1.0, rng.uniform(1.0, 1.8, n))
-    keep_right = np.where(truck, rng.uniform(2.0, 4.0, n), rng.uniform(0.6, 2.0, n))
+    speed_gain = np.where(truck, rng.uniform(0.1, 0.6, n), rng.uniform(*CAR_SPEED_GAIN, n))
+    assertive = np.where(truck, 1.0, rng.uniform(*CAR_ASSERTIVE, n))
+    keep_right = np.where(truck, rng.uniform(2.0, 4.0, n), rng.uniform(*CAR_KEEP_RIGHT, n))
     # lane-change duration per vehicle: log-normal around the carriageway's median, trucks slower
     lc_time = cw.lc_duration * np.exp(rng.normal(0.0, 0.22, n)) * np.where(truck, 1.15, 1.0)
     lc_time = np.clip(lc_time, LC_DURATION_FLOOR + 0.2, 9.0)
     lane = _entry_lanes(rng, truck, lanes)
     # entry points spread over the first ENTRY_SPREAD m: one point alone cannot insert dense flow
     pos = rng.uniform(0.0, ENTRY_SPREAD, n)
+    vtype = {
+        "length": (length, 2), "width": (width, 2), "maxSpeed": (v0, 2), "accel": (accel, 2),
+        "decel": (decel, 2), "tau": (tau, 2), "maxSpeedLat": (sumo_net.LANE_WIDTH / lc_time, 3),
+        "lcSpeedGain": (speed_gain, 2), "lcKeepRight": (keep_right, 2), "lcAssertive": (assertive, 2),
+    }  # fmt: skip
     return {
         "depart": depart,
         "truck": truck,
@@ -216,14 +257,9 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
         "width": width,
         "v0": v0,
         "tau": tau,
-        "accel": accel,
-        "decel": decel,
-        "speed_gain": speed_gain,
-        "keep_right": keep_right,
-        "max_speed_lat": sumo_net.LANE_WIDTH / lc_time,
-        "assertive": assertive,
         "lane": lane,
         "pos": pos,
+        "vtype": vtype,
     }
 
 
@@ -245,15 +281,13 @@ def _entry_lanes(rng: np.random.Generator, truck: np.ndarray, lanes: int) -> np.
 
 def _routes_xml(dem: dict) -> str:
     lines = ["<routes>", f'    <route id="r" edges="{sumo_net.EDGE_ID}"/>']
+    attrs = [(name, values, digits) for name, (values, digits) in dem["vtype"].items()]
     for i in range(len(dem["depart"])):
         truck = bool(dem["truck"][i])
+        own = " ".join(f'{name}="{values[i]:.{digits}f}"' for name, values, digits in attrs)
         lines.append(
             f'    <vType id="t{i}" vClass="{"truck" if truck else "passenger"}" carFollowModel="IDM" '
-            f'length="{dem["length"][i]:.2f}" width="{dem["width"][i]:.2f}" minGap="2.0" '
-            f'maxSpeed="{dem["v0"][i]:.2f}" speedFactor="1" accel="{dem["accel"][i]:.2f}" '
-            f'decel="{dem["decel"][i]:.2f}" emergencyDecel="7.5" tau="{dem["tau"][i]:.2f}" '
-            f'maxSpeedLat="{dem["max_speed_lat"][i]:.3f}" lcSpeedGain="{dem["speed_gain"][i]:.2f}" '
-            f'lcKeepRight="{dem["keep_right"][i]:.2f}" lcAssertive="{dem["assertive"][i]:.2f}"/>'
+            f'delta="{IDM_DELTA:g}" minGap="2.0" speedFactor="1" emergencyDecel="7.5" {own}/>'
         )
     for i in range(len(dem["depart"])):
         lane = str(int(dem["lane"][i]))
@@ -334,6 +368,49 @@ def _moving_average(values: np.ndarray, starts: np.ndarray, half: int) -> np.nda
     return (csum[hi + 1] - csum[lo]) / (hi - lo + 1)
 
 
+def _drift(y: np.ndarray, frame: np.ndarray, vid: np.ndarray, starts: np.ndarray, amp, lead) -> np.ndarray:
+    """Lateral offset (m) of the pre-change drift, per row (rows sorted by vehicle, then frame).
+
+    SUMO's lateral move of a lane change is a run of rows with a changing lateral
+    position. A drifting driver (``amp[vid] > 0``) moves towards the line it is about
+    to cross during the ``lead[vid]`` s before the move (a half-cosine from 0 to
+    ``amp``) and gives the offset back linearly during the move, so it ends centred
+    in its new lane.
+    """
+    n = len(y)
+    out = np.zeros(n)
+    if n < 2:
+        return out
+    dy = np.zeros(n)
+    dy[1:] = np.where(starts[1:], 0.0, y[1:] - y[:-1])
+    moving = np.abs(dy) > 1e-5
+    # a run of moving rows: its first and last row and its sign
+    run_start = moving & ~np.append(False, moving[:-1] & ~starts[1:])
+    run_end = moving & ~np.append(moving[1:] & ~starts[1:], False)
+    if not run_start.any():
+        return out
+    s_idx, e_idx = np.flatnonzero(run_start), np.flatnonzero(run_end)
+    sign = np.sign(y[e_idx] - y[s_idx - 1])  # s_idx >= 1: a run starts after a still row
+    idx = np.arange(n)
+    # before each run: rows of the same vehicle within the lead time
+    run_of_next = np.searchsorted(s_idx, idx, side="left")  # first run starting at or after the row
+    has = run_of_next < len(s_idx)
+    nxt = np.where(has, run_of_next, 0)
+    same = has & (vid[s_idx[nxt]] == vid) & ~moving
+    tu = (frame[s_idx[nxt]] - frame) * STEP
+    a, lt = amp[vid], lead[vid]
+    pre = same & (tu > 0) & (tu <= lt)
+    ramp = 0.5 * (1.0 - np.cos(np.pi * np.clip(1.0 - tu / np.maximum(lt, 1e-9), 0.0, 1.0)))
+    out = np.where(pre, sign[nxt] * a * ramp, 0.0)
+    # during each run: give the offset back
+    run_id = np.cumsum(run_start) - 1
+    inside = moving & (run_id >= 0)
+    rid = np.clip(run_id, 0, len(s_idx) - 1)
+    progress = (idx - s_idx[rid] + 1) / (e_idx[rid] - s_idx[rid] + 1)
+    out = np.where(inside, sign[rid] * a * (1.0 - progress), out)
+    return out
+
+
 def _to_image_frame(plan: RecordingPlan, cw: Carriageway, sim: dict, dem: dict, rng) -> pd.DataFrame:
     """Rows of vehicles whose body is inside the stretch, in HighD's image frame."""
     order = np.lexsort((sim["frame"], sim["vid"]))
@@ -346,6 +423,23 @@ def _to_image_frame(plan: RecordingPlan, cw: Carriageway, sim: dict, dem: dict, 
     yc = sim["y_front"] - 0.5 * length * np.sin(heading)
     starts = np.ones(len(vid), bool)
     starts[1:] = (vid[1:] != vid[:-1]) | (sim["frame"][1:] != sim["frame"][:-1] + 1)
+    # per-driver lateral behaviour: a small wander around the lane centre (HighD vehicles
+    # do not drive on a line) and, for a share of drivers, a drift towards the line
+    # before the lateral move of a lane change
+    n_veh = len(dem["depart"])
+    offset = np.clip(rng.normal(0.0, 0.12, n_veh), -0.3, 0.3)
+    amp = rng.uniform(0.0, 0.12, n_veh)
+    period = rng.uniform(8.0, 25.0, n_veh)
+    phase = rng.uniform(0.0, 2 * np.pi, n_veh)
+    drifts = rng.random(n_veh) < np.where(dem["truck"], DRIFT_SHARE_TRUCK, DRIFT_SHARE_CAR)
+    # the drift keeps the box DRIFT_MARGIN inside its lane (with its wander), so it never
+    # reaches a vehicle alongside in the next lane
+    room = (MIN_LANE_WIDTH - dem["width"]) / 2 - DRIFT_MARGIN - np.abs(offset) - amp
+    drift_amp = np.where(
+        drifts, np.clip(rng.uniform(*DRIFT_AMPLITUDE, n_veh), 0.0, np.maximum(room, 0.0)), 0.0
+    )
+    drift_time = rng.uniform(*DRIFT_LEAD_TIME, n_veh)
+    yc = yc + _drift(yc, sim["frame"], vid, starts, drift_amp, drift_time)
     yc = _moving_average(yc, starts, int(round(LC_SMOOTHING / STEP / 2)))
     L = plan.stretch_length
     inside = (xc - length / 2 >= 0.0) & (xc + length / 2 <= L)
@@ -354,12 +448,6 @@ def _to_image_frame(plan: RecordingPlan, cw: Carriageway, sim: dict, dem: dict, 
     frame = sim["frame"][keep]
     speed, accel = sim["speed"][keep], sim["accel"][keep]
 
-    # small lateral wander around the lane centre (HighD vehicles do not drive on a line)
-    n_veh = len(dem["depart"])
-    offset = np.clip(rng.normal(0.0, 0.12, n_veh), -0.3, 0.3)
-    amp = rng.uniform(0.0, 0.12, n_veh)
-    period = rng.uniform(8.0, 25.0, n_veh)
-    phase = rng.uniform(0.0, 2 * np.pi, n_veh)
     t = frame * STEP
     yc = yc + offset[vid] + amp[vid] * np.sin(2 * np.pi * t / period[vid] + phase[vid])
 

@@ -310,3 +310,35 @@ def test_reader_validates_generated_recordings(root, rec, capsys):
     assert (r.tracks["x"].to_numpy() == tracks.sort_values(["id", "frame"])["x"].to_numpy()).all()
     assert cli_main(["validate", "--highd", str(root)]) == 0
     assert "recording 01: ok" in capsys.readouterr().out
+
+
+def test_drift_before_a_lane_change():
+    # one vehicle: 4 s still at y = 1.875, a 4 s move to the next lane at constant speed, 2 s still
+    still, move = np.full(100, 1.875), 1.875 + 3.75 * np.arange(1, 101) / 100
+    y = np.concatenate([still, move, np.full(50, move[-1])])
+    n = len(y)
+    frame, vid = np.arange(1, n + 1), np.zeros(n, np.int64)
+    starts = np.zeros(n, bool)
+    starts[0] = True
+    off = synth._drift(y, frame, vid, starts, np.array([0.4]), np.array([2.0]))
+    assert (off[:49] == 0).all()  # more than 2 s before the move: none
+    pre = off[50:100]
+    assert (np.diff(pre) >= 0).all() and 0.39 < pre[-1] <= 0.4  # grows towards the line it will cross
+    assert (off[100:200] <= 0.4).all() and (np.diff(off[100:200]) <= 0).all()  # given back during the move
+    assert abs(off[199]) < 1e-9 and (off[200:] == 0).all()  # centred in the new lane
+    down = synth._drift(y[::-1].copy(), frame, vid, starts, np.array([0.4]), np.array([2.0]))
+    assert down.min() < -0.39 and down.max() <= 0  # a move the other way drifts the other way
+    assert (synth._drift(y, frame, vid, starts, np.array([0.0]), np.array([2.0])) == 0).all()
+
+
+def test_short_headways_and_cut_ins(rec):
+    """Following vehicles sit near HighD's ~1 s gaps (not the old ~2 s) and no box overlaps."""
+    tracks, meta, _, _, _ = rec
+    thw = tracks.loc[tracks["precedingId"] > 0, "thw"].to_numpy()
+    assert 0.6 <= stats.histogram_mode(thw, 0.1) <= 1.3
+    assert stats.share_below(thw, 1.0) > 0.1
+    cars = meta[meta["class"] == "Car"]
+    assert cars["meanXVelocity"].mean() * 3.6 > 100
+    d = meta.set_index("id")["drivingDirection"]
+    cut, _, _ = stats.new_follower_headways(tracks, d)
+    assert len(cut) >= 3 and (cut > 0).all()
