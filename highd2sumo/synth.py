@@ -47,6 +47,8 @@ STEP = 1.0 / schema.FRAME_RATE
 """Simulation step (s): one HighD frame."""
 WARMUP = 100.0
 """Simulated time before frame 1 (s): the entry is 1000 m upstream of x = 0."""
+FLOW_RANGE = (600.0, 1700.0)
+"""Demand per lane (veh/h) from free flow (level 0) to dense (level 1), level uniform."""
 MAX_LANE_FLOW = 1500.0
 """Demand cap (veh/h/lane): above it, insertion upstream cannot keep up."""
 LC_DURATION_FLOOR = 3.0
@@ -71,11 +73,15 @@ DRIFT_LEAD_TIME = (1.0, 3.0)
 """Range (s) of how long before the lateral move the drift starts."""
 DRIFT_MARGIN = 0.15
 """The drift stops this far (m) inside the lane line (box edge, with the driver's wander)."""
+CAR_SPEED_FREE = (41.0, 5.5)
+"""Cars' desired speed without a limit (m/s): mean, standard deviation."""
+CAR_SPEED_LIMITED = (1.08, 0.08)
+"""Cars' desired speed with a limit, as factors of the limit: mean, standard deviation."""
 IDM_DELTA = 8.0
 """IDM acceleration exponent (SUMO's default 4). With 4 a driver following a leader a
 little slower than its own desired speed keeps a gap far above ``tau`` (the free-road
 term (v/v0)^delta still brakes it); 8 keeps followers near their desired headway."""
-CAR_TAU = (0.8, 0.4, 0.25)
+CAR_TAU = (0.9, 0.4, 0.25)
 """Cars' desired time headway tau (s): median, log-normal sigma, lower clip (upper 3 s)."""
 TRUCK_TAU = (1.7, 0.13, 0.6)
 """Trucks' tau: median, log-normal sigma, lower clip."""
@@ -84,7 +90,7 @@ CAR_ASSERTIVE = (1.0, 10.0)
 divided by it. Trucks 1."""
 CAR_SPEED_GAIN = (0.8, 2.5)
 """Cars' LC2013 lcSpeedGain range (uniform). Trucks 0.1-0.6."""
-CAR_KEEP_RIGHT = (0.3, 1.2)
+CAR_KEEP_RIGHT = (0.2, 0.9)
 """Cars' LC2013 lcKeepRight range (uniform). Trucks 2-4."""
 _WEEKDAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 
@@ -169,7 +175,7 @@ def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) ->
     upper = top + lane_w * np.arange(lanes + 1) + rng.normal(0, 0.04, lanes + 1)
     lower = upper[-1] + median + lane_w * np.arange(lanes + 1) + rng.normal(0, 0.04, lanes + 1)
     level = rng.uniform()  # 0 free flow .. 1 dense
-    per_lane = 450.0 + 1100.0 * level  # veh/h/lane
+    per_lane = FLOW_RANGE[0] + (FLOW_RANGE[1] - FLOW_RANGE[0]) * level  # veh/h/lane
     split = rng.uniform(0.85, 1.15)
     truck_share = rng.uniform(0.08, 0.30)
     speed_limit = float(rng.choice([-1.0, -1.0, 120 / 3.6, 130 / 3.6]))
@@ -224,9 +230,9 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
     )
     # desired speeds (m/s): trucks ~85-90 km/h, cars ~130 km/h free (or around the limit)
     if speed_limit > 0:
-        car_v = rng.normal(speed_limit * 1.04, 0.08 * speed_limit, n)
+        car_v = rng.normal(speed_limit * CAR_SPEED_LIMITED[0], CAR_SPEED_LIMITED[1] * speed_limit, n)
     else:
-        car_v = rng.normal(38.0, 5.5, n)
+        car_v = rng.normal(*CAR_SPEED_FREE, n)
     v0 = np.where(truck, np.clip(rng.normal(25.0, 1.0, n), 22.2, 27.8), np.clip(car_v, 24.0, 55.0))
     # desired time headway: log-normal per driver (a few tailgaters below 0.5 s)
     tau = np.where(
