@@ -15,7 +15,7 @@ Traffic (see docs/synthetic.md for the published HighD figures it aims at):
 cars and trucks with HighD-like sizes and desired speeds, trucks mostly
 entering on the right lane, heterogeneous drivers in their own vTypes: IDM car
 following (acceleration exponent 8, log-normal desired time headways around
-0.8 s for cars, so that followers sit at HighD's ~1 s gaps with a tail of
+0.9 s for cars, so that followers sit at HighD's ~1 s gaps with a tail of
 tailgaters), LC2013 lane changing with per-driver assertiveness (the gaps
 accepted in front of a new follower), speed gain and keep-right, gradual lane
 changes (``--lanechange.duration`` with a per-vehicle lateral speed: durations

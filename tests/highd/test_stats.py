@@ -121,16 +121,19 @@ def test_new_follower_headway_at_a_cut_in(direction):
     assert len(stats.new_follower_headways(alone, {1: direction})[0]) == 0
 
 
-def test_behaviour_tables_on_a_generated_folder(root, capsys):
+def test_behaviour_tables_on_a_generated_folder(root, tmp_path):
     parts, total = stats.summarise(root)
     lanes = stats.lane_mean_speeds(total)
-    assert len(lanes) == 3 and total.lane_rows.sum() == sum(
+    rows = sum(
         len(pd.read_csv(schema.recording_files(root, r)["tracks"], engine="pyarrow", usecols=["id"]))
         for r in (1, 2)
     )
+    assert len(lanes) == 3 and total.lane_rows.sum() == rows
     assert len(total.cut_thw) == len(total.cut_speed) == len(total.cut_left) > 0
     assert (total.cut_thw > 0).all()
-    assert cli_main(["stats", str(root)]) == 0
-    out = capsys.readouterr().out
-    for text in ("mode s", "new-follower THW", "< 0.5 s %", "middle", "strictly", "Truck"):
-        assert text in out, text
+    md = tmp_path / "stats.md"
+    assert cli_main(["stats", str(root), "--markdown", str(md)]) == 0
+    text = md.read_text()
+    for item in ("mode s (0.1 s bins)", "new-follower THW at lane changes", "< 0.5 s %", "| middle |", "strictly",
+                 "| Truck |", "per 100 vehicles"):  # fmt: skip
+        assert item in text, item
