@@ -46,8 +46,19 @@ class StateMode(StrEnum):
         return self is StateMode.PREDICTED
 
 
+class EgoPlacement(StrEnum):
+    """Where the ego comes from (docs/env.md, "Ego placement")."""
+
+    REPLACE = "replace"
+    """The ego takes the place of the slot's recorded car, which is removed from the traffic."""
+    INSERT = "insert"
+    """The ego is an extra vehicle entering the stretch at its start in a free gap (by the rule of
+    ``pdrl.sim.placement``) near the slot's recorded car, which stays; replayed vehicles cannot see it."""
+
+
 TRAFFIC_MODES = tuple(m.value for m in TrafficMode)
 STATE_MODES = tuple(m.value for m in StateMode)
+EGO_PLACEMENTS = tuple(m.value for m in EgoPlacement)
 SPLITS = ("train", "validation", "test")
 
 
@@ -81,6 +92,9 @@ class EnvConfig:
     """``replay`` (recorded trajectories, the paper's) or ``reactive`` (SUMO drives the recorded vehicles)."""
     state: StateMode = StateMode.BASE
     """``base`` (no intentions), ``ground_truth`` (labels, replay only) or ``predicted`` (the TTLC model)."""
+    ego_placement: EgoPlacement = EgoPlacement.REPLACE
+    """``replace`` (the ego replaces the slot's recorded car) or ``insert`` (an extra vehicle entering in a
+    free gap behind it; every recorded vehicle stays). The default is provisional (docs/env.md)."""
     predictor_checkpoint: str | None = None
     """Checkpoint of the TTLC predictor (state ``predicted``)."""
     decision_period: float = 0.4
@@ -132,6 +146,8 @@ class EnvConfig:
         choice("state", STATE_MODES)
         object.__setattr__(self, "traffic", TrafficMode(self.traffic))
         object.__setattr__(self, "state", StateMode(self.state))
+        choice("ego_placement", EGO_PLACEMENTS)
+        object.__setattr__(self, "ego_placement", EgoPlacement(self.ego_placement))
         choice("split", SPLITS)
         choice("backend", ("libsumo", "traci"))
         if self.recordings is not None:

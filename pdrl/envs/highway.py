@@ -1,10 +1,13 @@
 """``pdrl/Highway-v0``: lane-change decisions for an ego car in recorded HighD traffic (SUMO).
 
 Episode: a recording of the split and an ego slot (a recorded car that crosses the whole
-observed stretch) are drawn with the env's RNG; that car leaves the traffic and the ego starts
-with its recorded position, speed and lane (centred in it) at its recorded time. The other
-vehicles are replayed (``traffic="replay"``) or driven by SUMO (``"reactive"``). The ego's speed
-is always the paper's IDM; the agent only chooses lanes.
+observed stretch) are drawn with the env's RNG. ``ego_placement="replace"`` (default): that car
+leaves the traffic and the ego starts with its recorded position, speed and lane (centred in it) at
+its recorded time. ``"insert"``: every recorded vehicle stays and the ego enters the stretch at its
+start as an extra vehicle, in the first free gap behind that car in its lane (or a later one, or
+another lane; pdrl.sim.placement), at the lane's local speed. The other vehicles are replayed
+(``traffic="replay"``, blind to the ego) or driven by SUMO (``"reactive"``, they see it). The ego's
+speed is always the paper's IDM; the agent only chooses lanes.
 
 Actions (Discrete(3)): 0 keep lane, 1 change left (lane index + 1), 2 change right (lane index - 1).
 A change moves the ego continuously (cosine lateral profile) to the centre of the next lane over
@@ -39,12 +42,13 @@ from numpy.typing import NDArray
 
 from highd2sumo.splits import ScenarioConfig, load_config
 from pdrl.envs import observation
-from pdrl.envs.config import EnvConfig
+from pdrl.envs.config import EgoPlacement, EnvConfig
 from pdrl.envs.providers import STATE_PROVIDER, make_provider
 from pdrl.envs.reward import reward, speed_shortfall
 from pdrl.paths import project_root
 from pdrl.sim.history import NO_VEHICLE
 from pdrl.sim.intention import IntentionProvider
+from pdrl.sim.placement import MAX_WAIT, EgoStart, insert_start, replace_start
 from pdrl.sim.scenario import IndexEntry, Scenario, ego_candidates, load_scenario, read_index
 from pdrl.sim.session import STEP_LENGTH, get_session
 from pdrl.sim.world import World
@@ -79,6 +83,9 @@ class HighwayEnv(Env[Obs, Action]):
         self.entries = self._entries()
         self.provider: IntentionProvider = make_provider(STATE_PROVIDER[cfg.state], cfg.predictor_checkpoint)
         self.world: World | None = None
+        self._starts: dict[str, dict[int, EgoStart | None]] = {}
+        self.start: EgoStart | None = None
+        """The ego's start in the current episode (pdrl.sim.placement.EgoStart)."""
         self._seeded = False
         self._done = True
 
@@ -117,9 +124,35 @@ class HighwayEnv(Env[Obs, Action]):
         raise KeyError(f"scenario {name!r} not in this env's split; have {[e.name for e in self.entries]}")
 
     def ego_slots(self, name: str) -> list[int]:
-        """HighD ids of the possible egos of scenario ``name`` (for exhaustive evaluation)."""
+        """HighD ids of the ego slots of scenario ``name`` (for exhaustive evaluation): the recorded cars
+        crossing the stretch; with ``ego_placement="insert"`` those whose entry has a free gap for the ego
+        (pdrl.sim.placement). ``reset(options={"scenario": name, "ego_id": id})`` plays one."""
         scn = self.scenario(name)
-        return [int(scn.ids[v]) for v in ego_candidates(scn, self.cfg.track_margin)]
+        return [int(scn.ids[v]) for v in self._slots(scn)]
+
+    def _slots(self, scn: Scenario) -> NDArray[np.intp]:
+        """Vehicle indices of the ego slots of ``scn`` under this env's placement."""
+        cands = ego_candidates(scn, self.cfg.track_margin)
+        if self.cfg.ego_placement is EgoPlacement.REPLACE:
+            return cands
+        starts = self._insert_starts(scn)
+        return np.array([v for v in cands.tolist() if starts[v] is not None], dtype=np.intp)
+
+    def _insert_starts(self, scn: Scenario) -> dict[int, EgoStart | None]:
+        """Insert placement of every candidate of ``scn`` (None: no free gap), computed once per scenario."""
+        key = str(scn.path)
+        if key not in self._starts:
+            cfg = self.cfg
+            self._starts[key] = {v: insert_start(scn, v, cfg.idm, cfg.radar_range)
+                                 for v in ego_candidates(scn, cfg.track_margin).tolist()}
+        return self._starts[key]
+
+    def _start(self, scn: Scenario, ego: int) -> EgoStart:
+        if self.cfg.ego_placement is EgoPlacement.REPLACE:
+            return replace_start(scn, ego)
+        start = self._insert_starts(scn)[ego]
+        assert start is not None  # the slot lists only placeable candidates
+        return start
 
     # ---- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Obs, dict[str, Any]]:
@@ -141,15 +174,21 @@ class HighwayEnv(Env[Obs, Action]):
         cands: NDArray[np.intp] | None = None
         for k in order:
             scn = self.scenario(names[k])
-            cands = ego_candidates(scn, cfg.track_margin)
+            cands = self._slots(scn)
             if len(cands):
                 break
         if scn is None or cands is None or not len(cands):
-            raise ValueError(f"no ego slot (a car crossing the whole stretch) in scenarios {names}")
+            extra = (f" with a free gap to insert the ego within {MAX_WAIT:g} s of its entry"
+                     if cfg.ego_placement is EgoPlacement.INSERT else "")
+            raise ValueError(f"no ego slot (a car crossing the whole stretch{extra}) in scenarios {names}")
         fixed = "ego_id" in options
         if fixed:
             ego = scn.index_of(int(options["ego_id"]))
             if ego not in set(cands.tolist()):
+                if ego in set(ego_candidates(scn, cfg.track_margin).tolist()):
+                    raise ValueError(f"vehicle {options['ego_id']} of {scn.name} is not an ego slot of insert "
+                                     f"placement: no lane has a free gap at the stretch start within "
+                                     f"{MAX_WAIT:g} s of its entry (pdrl.sim.placement)")
                 raise ValueError(f"vehicle {options['ego_id']} of {scn.name} is not an ego slot "
                                  f"(a car seen within {cfg.track_margin} m of both ends of the stretch)")
         else:
@@ -162,14 +201,16 @@ class HighwayEnv(Env[Obs, Action]):
         self.scn = scn
         limit_frames = int(round(cfg.time_limit / STEP_LENGTH))
         for _attempt in range(20):
-            f0 = int(scn.v_first_frame[ego])
+            start = self._start(scn, ego)
+            f0 = start.frame
             self.frame_end = min(scn.last_frame, f0 + limit_frames)
             self.end_is_recording = scn.last_frame < f0 + limit_frames
-            self.world.reset(scn, ego, cfg.traffic, self.frame_end, sumo_seed)
+            self.world.reset(scn, start, cfg.traffic, self.frame_end, sumo_seed)
+            self.start = start
             if self.world.contact is None:
                 break
             # centred in its recorded lane, the ego touches another vehicle at its start (its recorded
-            # car was crossing a line): not a usable start
+            # car was crossing a line): not a usable start (insert placement starts in a free gap)
             if fixed:
                 raise ValueError(f"ego slot {options['ego_id']} of {scn.name} touches vehicle "
                                  f"{self.world.contact.other_id} at its start (centred in its lane)")

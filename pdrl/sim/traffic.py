@@ -80,7 +80,8 @@ def cmp_offsets(length: NDArray[np.float64], width: NDArray[np.float64]) -> NDAr
 
 
 class Traffic:
-    """Common part: the episode's frame window of the recording without the ego."""
+    """Common part: the episode's frame window of the recording without the car the ego replaces
+    (``ego``: its vehicle index; -1 when the ego replaces none, insert placement)."""
 
     def __init__(self, scn: Scenario, ego: int, frame0: int, frame_end: int, added: set[str]) -> None:
         self.added = added

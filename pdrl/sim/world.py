@@ -24,6 +24,7 @@ import sumo_net
 from pdrl.sim import geometry
 from pdrl.sim.history import EGO_ID, LazyHistory, Snapshot
 from pdrl.sim.idm import IDMParams, idm_accel
+from pdrl.sim.placement import EgoStart
 from pdrl.sim.scenario import Scenario
 from pdrl.sim.session import STEP_LENGTH, Session, SimulationError, SumoAPI, raw_calls
 from pdrl.sim.traffic import ROUTE, TYPES, ReactiveTraffic, ReplayTraffic, define_types, heading
@@ -107,20 +108,22 @@ class World:
         """Simulation steps run since construction (for benchmarks)."""
 
     # ---- episode -------------------------------------------------------------------------
-    def reset(self, scn: Scenario, ego: int, traffic: str, frame_end: int, seed: int) -> None:
-        self.scn, self.ego = scn, ego
+    def reset(self, scn: Scenario, start: EgoStart, traffic: str, frame_end: int, seed: int) -> None:
+        """A new episode: the ego at ``start`` (pdrl.sim.placement), the traffic of the recording without
+        the car it replaces (if any) from ``start.frame`` to ``frame_end``."""
+        self.scn, self.start = scn, start
+        self.ego = start.slot
+        """Vehicle index of the episode's slot car (replaced by the ego, or, insert, the one that placed it)."""
         self.lanes = scn.lanes
-        self.frame0 = int(scn.v_first_frame[ego])
+        self.frame0 = start.frame
         self.frame_end = int(frame_end)
         self.frame = self.frame0
         self.time = (self.frame0 - scn.first_frame) * DT
         self.start_time = self.time
-        r0 = scn.rows(self.frame0)
-        k = r0.start + int(np.searchsorted(scn.vidx[r0], ego))
-        self.ego_len, self.ego_w = float(scn.length[ego]), float(scn.width[ego])
-        self.x = self.x_start = float(scn.x[k])
-        self.v = float(scn.speed[k])
-        self.y = sumo_net.lane_center(int(np.clip(scn.lane[k], 0, self.lanes - 1)))
+        self.ego_len, self.ego_w = start.length, start.width
+        self.x = self.x_start = start.x
+        self.v = start.speed
+        self.y = start.y
         self.vy = 0.0
         self.a = 0.0
         self.lc: LaneChange | None = None
@@ -130,7 +133,7 @@ class World:
         """Per step since frame0: (vehicle indices, CMP block, ego y), to date a contact's lateral overlap."""
         self._span_y: float | None = None
         cls = ReplayTraffic if traffic == "replay" else ReactiveTraffic
-        self.traffic = cls(scn, ego, self.frame0, self.frame_end, self.session.added)
+        self.traffic = cls(scn, start.excluded, self.frame0, self.frame_end, self.session.added)
         extra = ("--lanechange.duration", repr(self.reactive_lc_duration)) if traffic == "reactive" else ()
         # SUMO's clock is its own (it runs on across soft resets): the insertion step below reaches frame0
         self.api, t0, loaded = self.session.fresh(self.lanes, seed, extra, owner=self)
