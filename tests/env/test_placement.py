@@ -188,3 +188,21 @@ def test_check_env_with_insert(traffic, traffic_dir):
         sb3_check_env(env, warn=True)
     finally:
         env.close()
+
+
+def test_evaluation_episode_list_with_insert(traffic_dir):
+    # pdrl evaluate's path: the slots from the env, a deterministic list, each played by (scenario, ego_id)
+    from pdrl.experiments import evaluate
+
+    kw = {"scenario_dir": str(traffic_dir), "recordings": (1, 2), "ego_placement": "insert"}
+    specs = evaluate.episode_list(evaluate.ego_slots("pdrl/Highway-v0", kw), 4, seed=0)
+    assert specs == evaluate.episode_list(evaluate.ego_slots("pdrl/Highway-v0", kw), 4, seed=0)
+    env = evaluate.make_env("pdrl/Highway-v0", kw)
+    try:
+        policy = evaluate.make_rule_policy("idm", env)
+        rows = [evaluate.run_episode(env, policy, s) for s in specs]
+        again = [evaluate.run_episode(env, policy, s) for s in specs]
+    finally:
+        env.close()
+    assert len(rows) == 4 and len({(s.scenario, s.ego_id) for s in specs}) == 4
+    assert rows == again
