@@ -37,7 +37,8 @@ COLUMNS: tuple[Column, ...] = (
     Column("episode", "int64", "position in the episode list (0-based)"),
     Column("scenario", "str", "converted scenario NN-dD"),
     Column("recording", "int64", "recording number"),
-    Column("ego_id", "int64", "HighD id of the recorded car the ego replaces"),
+    Column("ego_id", "int64", "HighD id of the ego slot's recorded car (replace: the car the ego replaces; "
+                              "insert: the car whose entry places the ego)"),
     Column("episode_seed", "int64", "seed given to env.reset"),
     Column("result", "str", "collision, success (reached the goal) or timeout"),
     Column("collision", "bool", "the episode ended in a collision"),
@@ -65,7 +66,7 @@ class EpisodeSpec:
     """Converted scenario folder name, ``NN-dD``."""
     recording: int
     ego_id: int
-    """HighD id of the recorded car the ego replaces."""
+    """HighD id of the ego slot's recorded car (the one the ego replaces, or with insert the one whose entry places it)."""
     seed: int
     """Seed passed to ``env.reset``."""
 
