@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
-from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, check_modes
+from pdrl.envs.config import EGO_PLACEMENTS, STATE_MODES, TRAFFIC_MODES, StateMode, check_modes
 from pdrl.envs.rules import RULES, make_policy
 from pdrl.experiments import partial
 from pdrl.experiments.episodes import EpisodeSpec, episodes_frame, outcome, write_episodes
@@ -158,7 +158,7 @@ def episode_list(slots: pd.DataFrame, episodes: int | None, seed: int) -> list[E
             for i, (r, s) in enumerate(zip(picked, reset_seeds, strict=True))]
 
 
-SPLIT_KEYS = ("scenario", "scenario_dir", "recordings", "split", "track_margin")
+SPLIT_KEYS = ("scenario", "scenario_dir", "recordings", "split", "track_margin", "ego_placement")
 """Env options that decide which ego slots exist: equal for every method evaluated together."""
 
 
@@ -479,6 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=("best", "final"), default="best", help="which saved model of each run")
     p.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay",
                    help="traffic for the rule-based policies when no run is given (default replay)")
+    p.add_argument("--ego-placement", choices=EGO_PLACEMENTS, default=None,
+                   help="where the ego of the rule-based policies starts when no run is given: replace (a recorded "
+                        "car) or insert (an extra vehicle in a free gap) (default: the env's)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="process pool or Ray")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
@@ -504,8 +507,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             episodes=None if args.episodes == 0 else args.episodes, seed=args.seed, scenario=args.scenario,
             scenario_dir=args.scenario_dir, split=args.split, recordings=_parse_ints(args.recordings),
             rule_based=rules, model=args.model, backend=args.backend, workers=args.workers,
-            address=args.address, rule_env_kwargs=(("scenario", args.scenario or "synthetic"),
-                                                   ("traffic", args.traffic)),
+            address=args.address, rule_env_kwargs=tuple(sorted(
+                [("scenario", args.scenario or "synthetic"), ("traffic", args.traffic)]
+                + ([("ego_placement", args.ego_placement)] if args.ego_placement else []))),
             state=args.state, predictor_checkpoint=args.predictor_checkpoint, progress=not args.no_progress,
         )
         if not args.run_dirs and not rules:
