@@ -37,16 +37,18 @@ LABELS = {"idm": "keep-lane IDM", "mobil": "MOBIL", "random": "random",
           "intention-mobil/predicted": "intention-MOBIL (predicted)"}
 
 
-def cells(traffics: list[str], placements: list[str], checkpoint: str | None) -> list[tuple[str, str, str, tuple]]:
-    """(traffic, placement, state, rules): one evaluation per entry."""
+def cells(traffics: list[str], placements: list[str], checkpoint: str | None,
+          groups: tuple[str, ...] = ("rules", "predicted")) -> list[tuple[str, str, str, tuple]]:
+    """(traffic, placement, state, rules): one evaluation per entry. Group "rules": the base-state
+    rules and intention-MOBIL with ground truth; "predicted": intention-MOBIL with the predictor."""
     out = []
     for traffic in traffics:
         for placement in placements:
-            if traffic == TrafficMode.REPLAY:
+            if "rules" in groups and traffic == TrafficMode.REPLAY:
                 out.append((traffic, placement, "ground_truth", (*BASE_RULES, "intention-mobil")))
-            else:
+            elif "rules" in groups:
                 out.append((traffic, placement, "base", BASE_RULES))
-            if checkpoint:
+            if checkpoint and "predicted" in groups:
                 out.append((traffic, placement, "predicted", ("intention-mobil",)))
     return out
 
@@ -102,6 +104,8 @@ def main() -> None:
     p.add_argument("--traffic", default="replay,reactive")
     p.add_argument("--placements", default="replace,insert")
     p.add_argument("--predictor-checkpoint", default=None)
+    p.add_argument("--groups", default="rules,predicted",
+                   help="rules (base-state rules, intention-MOBIL with ground truth), predicted (with the checkpoint)")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", default="results/information_value")
     p.add_argument("--markdown", default=None, help="also write the Markdown table here")
@@ -110,7 +114,8 @@ def main() -> None:
     placements = [x for x in args.placements.split(",") if x]
     parts = []
     t0 = time.perf_counter()
-    for traffic, placement, state, rules in cells(traffics, placements, args.predictor_checkpoint):
+    for traffic, placement, state, rules in cells(traffics, placements, args.predictor_checkpoint,
+                                                       tuple(args.groups.split(","))):
         out = Path(args.out) / f"{traffic}__{placement}__{state}"
         cfg = EvalConfig(
             episodes=args.episodes or None, seed=args.seed, scenario=args.scenario, rule_based=rules,
@@ -120,6 +125,12 @@ def main() -> None:
         print(f"== {traffic} traffic, {placement} placement, {', '.join(rules)} (intentions: {state})", flush=True)
         parts.append(summarise(evaluate_runs([], out, cfg), traffic, placement))
     table = pd.concat(parts, ignore_index=True)
+    previous = Path(args.out) / "information_value.csv"
+    if previous.exists():  # cells of an earlier run with other groups stay, these replace their own
+        old = pd.read_csv(previous, keep_default_na=False)
+        key = ["traffic", "placement", "method"]
+        old = old[~old.set_index(key).index.isin(table.set_index(key).index)]
+        table = pd.concat([old, table], ignore_index=True).sort_values(["traffic", "placement"], kind="stable")
     header = (f"# Risk, opportunity and the value of the intentions ({args.scenario}, "
               f"{'every ego slot' if not args.episodes else f'{args.episodes} episodes'} per cell, seed {args.seed})")
     md = markdown(table, header)

@@ -46,6 +46,9 @@ class DemoConfig:
     """Random decisions before learning starts (None: the agents' default, 1000)."""
     eval_episodes: int = 60
     """Test episodes per method, the same episodes for every method."""
+    rule_based: tuple[str, ...] = ("idm", "mobil", "intention-mobil")
+    """Rule-based drivers evaluated beside the agents: keep-lane IDM, MOBIL, and MOBIL reading the
+    neighbours' ground-truth intentions (what the information buys a simple driver)."""
     runs_dir: str = "runs/demo"
     """Where the predictor and the training runs go."""
     out: str = "results/demo"
@@ -138,6 +141,7 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
         "--eval-episodes", str(cfg.eval_episodes),
         "--workers", str(cfg.workers),
         "--set", "eval_every=0",
+        "--rule-based", ",".join(cfg.rule_based),
     ]
     argv += ["--episodes", str(cfg.episodes)] if cfg.episodes is not None else ["--timesteps", str(cfg.timesteps)]
     if cfg.learning_starts is not None:

@@ -29,6 +29,7 @@ from highd2sumo.atomic import atomic_file
 from pdrl.agents import AgentConfig, canonical_variant, variant_names
 from pdrl.agents.callbacks import find_checkpoint
 from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode, check_modes
+from pdrl.envs.rules import RULES, rule_name
 from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
 from pdrl.experiments.executors import BACKENDS, WorkerLost, WorkerPool
 from pdrl.experiments.results import write_results
@@ -315,7 +316,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=100, help="test episodes per run (default 100)")
     p.add_argument("--eval-seed", type=int, default=0, help="seed of the test episode list (default 0)")
     p.add_argument("--rule-based", default=",".join(RULE_POLICIES),
-                   help="rule-based policies evaluated beside the runs, comma-separated, '' for none")
+                   help="rule-based policies evaluated beside the runs, comma-separated, '' for none "
+                        "(intention-mobil reads the intentions of --rule-state)")
+    p.add_argument("--rule-state", choices=STATE_MODES, default=None,
+                   help="the intentions intention-mobil reads (default: ground_truth with replay traffic, "
+                        "predicted with reactive traffic and --predictor-checkpoint)")
     p.add_argument("--scenario", default=None,
                    help="scenario config name or TOML path, for training and evaluation (default synthetic)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
@@ -332,8 +337,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                           timesteps=args.timesteps, episodes=args.episodes, runs_dir=args.runs_dir,
                           scenario=args.scenario, train_extra=tuple(sorted(args.set)), reuse=not args.retrain,
                           predictor_checkpoint=args.predictor_checkpoint)
+        rules = tuple(r for r in args.rule_based.split(",") if r)
+        state = args.rule_state
+        if state is None and any(RULES[rule_name(r)].reads_intentions for r in rules):
+            state = StateMode.GROUND_TRUTH if args.traffic == TrafficMode.REPLAY else StateMode.PREDICTED
         eval_cfg = EvalConfig(episodes=args.eval_episodes, seed=args.eval_seed, scenario=args.scenario,
-                              rule_based=tuple(r for r in args.rule_based.split(",") if r))
+                              rule_based=rules, state=state or StateMode.BASE,
+                              predictor_checkpoint=args.predictor_checkpoint if state == StateMode.PREDICTED else None)
         if args.address is not None and args.backend != "ray":
             raise ValueError("--address needs --backend ray")
         run_dirs, df, paths = run_sweep(cfg, args.out, eval_cfg, backend=args.backend, workers=args.workers,
