@@ -3,6 +3,8 @@
     PYTHONPATH=. python benchmarks/train_speed.py                # pdrl/Highway-v0, every variant
     PYTHONPATH=. python benchmarks/train_speed.py --steps 5000 --n-envs 2
     PYTHONPATH=. python benchmarks/train_speed.py --env-id CartPole-v1
+    PYTHONPATH=. python benchmarks/train_speed.py --breakdown --steps 4000 --repeats 3   # per part
+    PYTHONPATH=. python benchmarks/train_speed.py --whole --steps 15000 --repeats 3      # vs plain SB3
 
 Prints, per variant: decision steps/s and gradient updates/s while training (SB3 learn with the
 default preset: train_freq 1, 1 gradient step per decision, batch 32), the ratio to the raw env
@@ -10,6 +12,18 @@ default preset: train_freq 1, 1 gradient step per decision, batch 32), the ratio
 time of the paper's 7,000 training episodes from the time per episode of that training run, both
 in wall-clock time and in CPU seconds (this process plus the env subprocesses): on a machine shared
 with other jobs the CPU figure is the one that says what an idle machine would do.
+
+``--breakdown``: where the time of one decision goes (ms per decision per part: env step, vec-env
+round trip, action, replay sampling, tensor conversion, forward/backward/optimiser, target copies
+and snapshots, callbacks; see ``_breakdown.py``), for our trainer (its vec env, agent and run
+callback as ``pdrl train`` builds them) and for plain ``stable_baselines3.DQN`` with the same
+hyperparameters and the env in-process, interleaved ``--repeats`` times in this process.
+
+``--whole``: whole processes, as a user runs them: ``python train.py --variant V --timesteps N``
+(its defaults: checkpoint, final evaluation, logs, progress bar) against a plain SB3 DQN script with
+the same hyperparameters (MLP 128-128, lr 1e-4, buffer 10,000, batch 32, gamma 0.95, 1,000 warm-up,
+target every 1,000, one update per step, one torch thread, the env in-process), alternated
+``--repeats`` times; wall and CPU seconds of each process and the ratio within each pair.
 
 Scenarios: the synthetic default (``make convert-highd``) when it exists, else two recordings of
 crafted free-flowing traffic written to a temporary folder (pdrl.sim.scenes), which has the
@@ -93,6 +107,122 @@ def update_speed(model, n: int = 500) -> float:
     return n / (time.perf_counter() - t0)
 
 
+SB3_HYPER = dict(
+    learning_rate=1e-4, buffer_size=10_000, batch_size=32, gamma=0.95, learning_starts=1_000,
+    target_update_interval=1_000, train_freq=1, gradient_steps=1, exploration_fraction=0.2,
+    exploration_initial_eps=1.0, exploration_final_eps=0.01, policy_kwargs=dict(net_arch=[128, 128]),
+)  # fmt: skip
+"""The paper's hyperparameters as plain SB3 arguments (its DQN keeps its Huber loss)."""
+
+
+def plain_sb3_process(steps: int, seed: int, env_kwargs: dict) -> int:
+    """What a user of plain SB3 would write: the env in-process, DQN with the same hyperparameters."""
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    import pdrl  # noqa: F401 - registers the env
+
+    torch.set_num_threads(1)
+    env = gym.make("pdrl/Highway-v0", split="train", seed=seed, **env_kwargs)
+    model = DQN("MlpPolicy", env, seed=seed, device="cpu", **SB3_HYPER)
+    model.learn(steps)
+    return 0
+
+
+def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
+    """Alternate ``train.py`` and the plain SB3 process; wall and CPU seconds (children included)."""
+    import resource
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out: dict = {"ours": [], "sb3": [], "ratio_wall": [], "ratio_cpu": []}
+    with tempfile.TemporaryDirectory() as runs:
+        cmds = {
+            "ours": [sys.executable, str(ROOT / "train.py"), "--variant", args.variants[0], "--timesteps",
+                     str(args.steps), "--runs-dir", runs, "--seed", "1",
+                     *(["--env-kwargs", json.dumps(env_kwargs)] if env_kwargs else [])],
+            "sb3": [sys.executable, str(Path(__file__).resolve()), "--plain-sb3-process", "--steps", str(args.steps),
+                    "--plain-env-kwargs", json.dumps(env_kwargs)],
+        }  # fmt: skip
+        print("ours:", " ".join(cmds["ours"][1:]))
+        print("sb3: ", " ".join(cmds["sb3"][1:]))
+        for r in range(args.repeats):
+            times = {}
+            for who in (("ours", "sb3") if r % 2 == 0 else ("sb3", "ours")):
+                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                t0 = time.perf_counter()
+                p = subprocess.run(cmds[who], cwd=ROOT, env=env, capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+                ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                if p.returncode != 0:
+                    raise SystemExit(f"{who} failed:\n{p.stderr[-3000:]}")
+                cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+                times[who] = (wall, cpu)
+                out[who].append({"wall_s": wall, "cpu_s": cpu})
+            rw, rc = times["sb3"][0] / times["ours"][0], times["sb3"][1] / times["ours"][1]
+            out["ratio_wall"].append(rw)
+            out["ratio_cpu"].append(rc)
+            print(f"repeat {r + 1}: ours {times['ours'][0]:6.1f} s wall {times['ours'][1]:6.1f} s CPU | "
+                  f"sb3 {times['sb3'][0]:6.1f} s wall {times['sb3'][1]:6.1f} s CPU | "
+                  f"speed vs SB3 {rw:.2f}x wall, {rc:.2f}x CPU   (load {os.getloadavg()[0]:.1f})", flush=True)
+    for k in ("ratio_wall", "ratio_cpu"):
+        v = np.array(out[k])
+        print(f"{k}: median {np.median(v):.2f}x, min {v.min():.2f}x, max {v.max():.2f}x over {len(v)} pairs")
+    return out
+
+
+def run_breakdown(args: argparse.Namespace, env_kwargs: dict) -> dict:
+    """Per-part ms per decision, ours and plain SB3, interleaved in this process."""
+    from _breakdown import PARTS, breakdown, timed_thunk
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from pdrl.agents.callbacks import RunCallback
+    from pdrl.experiments import train as train_mod
+    from pdrl.experiments.train import env_factory
+
+    cfg = TrainConfig(env_id=args.env_id, state=args.state, env_kwargs=json.dumps(env_kwargs))
+    kw = cfg.env_kwargs_for("train", 1)
+    # our trainer's vec env class, as make_vec_env picks it
+    ours_cls = SubprocVecEnv if train_mod.uses_subprocesses(cfg, "train", 1) else DummyVecEnv
+    results: dict = {"ours": [], "sb3": []}
+    with tempfile.TemporaryDirectory() as runs:
+        for r in range(args.repeats):
+            for who in (("ours", "sb3") if r % 2 == 0 else ("sb3", "ours")):
+                cls = ours_cls if who == "ours" else DummyVecEnv
+                venv = cls([timed_thunk(env_factory(cfg.env_id, kw))])
+                try:
+                    if who == "ours":
+                        model = make_agent(AgentConfig(variant=args.variants[0]), venv, seed=1)
+                        cb = RunCallback(Path(runs) / f"r{r}", episode_budget=None, timestep_budget=args.steps,
+                                         checkpoint_every=0, eval_every=0, eval_env=None, eval_episodes=1,
+                                         eval_seed=None, progress=False)
+                        (Path(runs) / f"r{r}").mkdir()
+                    else:
+                        model = DQN("MlpPolicy", venv, seed=1, device="cpu", **SB3_HYPER)
+                        cb = None
+                    res = breakdown(model, venv, args.steps, callback=cb)
+                    if cb is not None:
+                        cb.close()
+                finally:
+                    venv.close()
+                results[who].append(res)
+                print(f"  repeat {r + 1} {who:<4} total {res['total']:.3f} ms/decision", flush=True)
+    print(f"ms per decision over {args.steps} decisions (first {SB3_HYPER['learning_starts']} without updates), "
+          f"median [min, max] of {args.repeats}; ours: {args.variants[0]}, {ours_cls.__name__}")
+    print(f"{'part':<20} {'ours':>22} {'plain SB3':>22}")
+    for part in (*PARTS, "total"):
+        cells = []
+        for who in ("ours", "sb3"):
+            v = np.array([x[part] for x in results[who]])
+            cells.append(f"{np.median(v):6.3f} [{v.min():6.3f},{v.max():6.3f}]")
+        print(f"{part:<20} {cells[0]:>22} {cells[1]:>22}")
+    tot = {w: np.array([x["total"] for x in results[w]]) for w in results}
+    ratios = tot["sb3"] / tot["ours"]
+    print(f"speed vs plain SB3 (same repeat): median {np.median(ratios):.2f}x [{ratios.min():.2f}, {ratios.max():.2f}]")
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--env-id", default="pdrl/Highway-v0")
@@ -104,8 +234,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--torch-threads", type=int, default=1)
     ap.add_argument("--variants", nargs="+", default=variant_names())
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    ap.add_argument("--breakdown", action="store_true", help="per-part ms per decision, ours beside plain SB3")
+    ap.add_argument("--whole", action="store_true", help="whole processes: train.py against a plain SB3 script")
+    ap.add_argument("--repeats", type=int, default=3, help="--breakdown / --whole: interleaved repeats")
+    ap.add_argument("--plain-sb3-process", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--plain-env-kwargs", default="{}", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.torch_threads)
+    if args.plain_sb3_process:
+        return plain_sb3_process(args.steps, 1, json.loads(args.plain_env_kwargs))
+    if args.breakdown or args.whole:
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = TrainConfig(env_id=args.env_id, state=args.state)
+            kw = scenario_kwargs(cfg, Path(tmp))
+            if args.breakdown:
+                results = run_breakdown(args, kw)
+            if args.whole:
+                results = run_whole(args, kw)
+        if args.json:
+            Path(args.json).write_text(json.dumps(results, indent=2))
+        return 0
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = TrainConfig(env_id=args.env_id, state=args.state, n_envs=args.n_envs)

@@ -65,9 +65,9 @@ class TrainConfig:
     timesteps: int | None = None
     """Training budget in decision steps (exclusive with --episodes)."""
     n_envs: int = 1
-    """Parallel environments, each in its own subprocess (libsumo runs one simulation per process)."""
+    """Parallel environments, each in its own subprocess (libsumo runs one simulation per process); one runs in-process."""
     vec_env: Literal["auto", "subproc", "dummy"] = "auto"
-    """auto: subprocesses for pdrl envs or several envs, in-process otherwise."""
+    """auto: one training env in-process, several in subprocesses; a pdrl evaluation env in a subprocess (libsumo runs one simulation per process)."""
     env_kwargs: str = ""
     """Extra keyword arguments for gymnasium.make as JSON, e.g. '{"decision_period": 1.0}'."""
     checkpoint_every: int = 10_000
@@ -386,12 +386,25 @@ def close_vec_env(venv: Any) -> None:
         venv.closed = True
 
 
+def uses_subprocesses(cfg: TrainConfig, split: str, n: int) -> bool:
+    """Whether ``make_vec_env`` runs the ``n`` envs of ``split`` in subprocesses.
+
+    ``auto``: several envs step in parallel subprocesses. One training env runs in this process: the
+    pipeline is synchronous (the agent waits for the env, the env for the agent), so a subprocess buys
+    no parallelism and costs a pipe round trip per decision (pickling, two wake-ups; 0.3-2 ms here,
+    more than the update). A pdrl env's libsumo simulation is one per process, so every other pdrl env
+    (the evaluation env) runs in a subprocess and never shares the training env's simulation."""
+    if cfg.vec_env != "auto":
+        return cfg.vec_env == "subproc"
+    return n > 1 or (cfg.is_pdrl_env and split != "train")
+
+
 def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int, workers: EnvWorkers | None = None) -> Any:
     """``n`` envs of ``split``. With ``workers``, an env's error in its subprocess becomes an EnvFailure
     with the env's message, and ``workers.close()`` closes the vec env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    subproc = cfg.vec_env == "subproc" or (cfg.vec_env == "auto" and (cfg.is_pdrl_env or n > 1))
+    subproc = uses_subprocesses(cfg, split, n)
     kwargs = [cfg.env_kwargs_for(split, seed + i) for i in range(n)]
     if not subproc:
         venv: DummyVecEnv | SubprocVecEnv = DummyVecEnv([env_factory(cfg.env_id, kw) for kw in kwargs])
