@@ -5,7 +5,9 @@ milliseconds per decision for each. The parts (nested ones are reported without 
 
 - ``env step``: the env's own ``step`` (and its resets), timed inside the env process by a wrapper;
 - ``vec-env round trip``: the vectorised env's ``step`` minus the env's own time (pipes, pickling,
-  the subprocess' wake-up, auto-reset bookkeeping; for an in-process env just the wrapper layers);
+  the subprocess' wake-up, auto-reset bookkeeping; for an in-process env just the wrapper layers) and
+  minus the update PDRLDQN prepares while a subprocess env steps (``prepare_update``, counted in the
+  update's parts); negative when that work overlapped the env step;
 - ``action``: choosing the action (``_sample_action``: obs to tensor, forward, argmax / epsilon);
 - ``store``: ``_store_transition`` (copies into the replay buffer);
 - ``sample``: replay-buffer sampling without its tensor conversion; ``to tensor``: that conversion;
@@ -135,9 +137,23 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
 
     def setup_learn(*a: Any, **k: Any) -> Any:
         out = orig_setup(*a, **k)
+        env = model.env  # the vec env itself, or PDRLDQN's UpdateAheadVecEnv around it
+        env.step = tm.wrap(env.step, "vec step")
+        rb_holder["env"] = env
+        if hasattr(model, "prepare_update"):
+            prepare = model.prepare_update
+
+            def prepare_update() -> Any:
+                in_train[0] = True
+                try:
+                    return tm.wrap(prepare, "ahead")()
+                finally:
+                    in_train[0] = False
+
+            model.prepare_update = prepare_update
         rb = model.replay_buffer
         rb_holder["rb"] = rb
-        rb.sample = tm.wrap(rb.sample, "sample")
+        rb._get_samples = tm.wrap(rb._get_samples, "sample")
         rb.to_torch = tm.wrap(rb.to_torch, "to tensor")
         return out
 
@@ -150,7 +166,6 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
         e(_patched(model, "_sample_action", tm.wrap(model._sample_action, "action")))
         e(_patched(model, "_store_transition", tm.wrap(model._store_transition, "store")))
         e(_patched(model, "_on_step", tm.wrap(model._on_step, "target/snapshots")))
-        e(_patched(venv, "step", tm.wrap(venv.step, "vec step")))
         nets = [(policy.q_net_target, "target fwd"), *[(n, "target fwd") for n in getattr(policy, "target_snapshots", [])],
                 (policy.q_net, "online fwd")]
         for net, name in nets:
@@ -168,15 +183,19 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
         total = time.perf_counter() - t0
         env_s = sum(venv.get_attr("env_seconds")) - env0
         if "rb" in rb_holder:
-            for attr in ("sample", "to_torch"):
+            for attr in ("_get_samples", "to_torch"):
                 rb_holder["rb"].__dict__.pop(attr, None)
+        rb_holder["env"].__dict__.pop("step", None)
+        model.__dict__.pop("prepare_update", None)
     n = model.num_timesteps - n0
     ms = 1000.0 / n
     # "sample" includes "to tensor" (a child); the forwards are children of "train" (or of td_target)
     train_children = sum(tm.s[k] for k in ("sample", "target fwd", "online fwd", "backward", "clip grad", "optimiser"))
+    # the update prepared during the env step ("ahead") is part of "vec step": take it out there, and
+    # count it with train() (its sampling, forwards, backward and clip are in their own parts)
     out = {
         "env step": env_s * ms,
-        "vec-env round trip": (tm.s["vec step"] - env_s) * ms,
+        "vec-env round trip": (tm.s["vec step"] - tm.s["ahead"] - env_s) * ms,
         "action": tm.s["action"] * ms,
         "store": tm.s["store"] * ms,
         "sample": (tm.s["sample"] - tm.s["to tensor"]) * ms,
@@ -186,7 +205,7 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
         "backward": tm.s["backward"] * ms,
         "clip grad": tm.s["clip grad"] * ms,
         "optimiser": tm.s["optimiser"] * ms,
-        "update rest": (tm.s["train"] - train_children) * ms,
+        "update rest": (tm.s["train"] + tm.s["ahead"] - train_children) * ms,
         "target/snapshots": tm.s["target/snapshots"] * ms,
         "callbacks": tm.s["callbacks"] * ms,
     }

@@ -139,7 +139,7 @@ def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
     with tempfile.TemporaryDirectory() as runs:
         cmds = {
             "ours": [sys.executable, str(ROOT / "train.py"), "--variant", args.variants[0], "--timesteps",
-                     str(args.steps), "--runs-dir", runs, "--seed", "1",
+                     str(args.steps), "--runs-dir", runs, "--seed", "1", "--vec-env", args.vec_env,
                      *(["--env-kwargs", json.dumps(env_kwargs)] if env_kwargs else [])],
             "sb3": [sys.executable, str(Path(__file__).resolve()), "--plain-sb3-process", "--steps", str(args.steps),
                     "--plain-env-kwargs", json.dumps(env_kwargs)],
@@ -181,7 +181,7 @@ def run_breakdown(args: argparse.Namespace, env_kwargs: dict) -> dict:
     from pdrl.experiments import train as train_mod
     from pdrl.experiments.train import env_factory
 
-    cfg = TrainConfig(env_id=args.env_id, state=args.state, env_kwargs=json.dumps(env_kwargs))
+    cfg = TrainConfig(env_id=args.env_id, state=args.state, env_kwargs=json.dumps(env_kwargs), vec_env=args.vec_env)
     kw = cfg.env_kwargs_for("train", 1)
     # our trainer's vec env class, as make_vec_env picks it
     ours_cls = SubprocVecEnv if train_mod.uses_subprocesses(cfg, "train", 1) else DummyVecEnv
@@ -237,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--breakdown", action="store_true", help="per-part ms per decision, ours beside plain SB3")
     ap.add_argument("--whole", action="store_true", help="whole processes: train.py against a plain SB3 script")
     ap.add_argument("--repeats", type=int, default=3, help="--breakdown / --whole: interleaved repeats")
+    ap.add_argument("--vec-env", default="auto", choices=("auto", "subproc", "dummy"),
+                    help="--breakdown / --whole: our trainer's vec env (train.py's --vec-env)")
     ap.add_argument("--plain-sb3-process", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--plain-env-kwargs", default="{}", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

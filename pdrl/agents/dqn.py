@@ -15,17 +15,54 @@ target and snapshots); deterministic prediction uses the mean weights.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import ReplayBufferSamples, TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 from torch.nn import functional as F
 
+from pdrl.agents.buffers import PDRLReplayBuffer
 from pdrl.agents.noisy import mean_weights
 from pdrl.agents.policies import PDRLPolicy
 
 LOSSES = ("mse", "huber")
+
+
+class Ahead(NamedTuple):
+    """An update prepared during the env step (``PDRLDQN.prepare_update``)."""
+
+    step: int
+    """``num_timesteps`` of the ``train()`` call it belongs to."""
+    rows: np.ndarray
+    """The replay rows drawn for it."""
+    loss: float | None
+    """Its loss, its gradient in ``.grad``; None: the rows include this step's transition, not yet stored."""
+
+
+class UpdateAheadVecEnv(VecEnvWrapper):
+    """Sends the action to the env, lets the model prepare its update, then waits for the env."""
+
+    def __init__(self, venv: VecEnv, model: PDRLDQN) -> None:
+        super().__init__(venv)
+        self.model = model
+
+    def reset(self) -> VecEnvObs:
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        return self.venv.step_wait()
+
+    def step(self, actions: np.ndarray) -> VecEnvStepReturn:
+        self.venv.step_async(actions)
+        self.model.prepare_update()
+        return self.venv.step_wait()
 
 
 class PDRLDQN(DQN):
@@ -56,6 +93,8 @@ class PDRLDQN(DQN):
         self.loss = loss
         self.episode_budget = episode_budget
         self.last_loss = float("nan")
+        self._ahead: Ahead | None = None
+        kwargs.setdefault("replay_buffer_class", PDRLReplayBuffer)
         super().__init__(policy, env, **kwargs)
 
     # --- the target hook -------------------------------------------------------------------------
@@ -78,24 +117,98 @@ class PDRLDQN(DQN):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and (ahead.step != self.num_timesteps or gradient_steps != 1 or batch_size != self.batch_size):
+            raise RuntimeError("PDRLDQN: an update prepared ahead does not belong to this train() call")
         losses = []
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = data.discounts if data.discounts is not None else self.gamma
-            self.policy.reset_noise()
-            target = self.td_target(data.rewards, data.next_observations, data.dones, discounts)
-            current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
-            loss = loss_fn(current, target)
-            losses.append(loss.item())
-            self.policy.optimizer.zero_grad()
-            loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            if ahead is not None and ahead.loss is not None:
+                loss = ahead.loss  # its gradient is in the parameters' .grad
+            elif ahead is not None:  # the rows were drawn ahead; one of them is this step's transition
+                loss = self._gradient(self.replay_buffer._get_samples(ahead.rows))  # type: ignore[union-attr]
+            else:
+                loss = self._gradient(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))  # type: ignore[union-attr]
+            losses.append(loss)
             self.policy.optimizer.step()
         self._n_updates += gradient_steps
-        self.last_loss = float(np.mean(losses))
+        self.last_loss = losses[0] if len(losses) == 1 else float(np.mean(losses))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", self.last_loss)
+
+    def _gradient(self, data: ReplayBufferSamples) -> float:
+        """The TD loss of one minibatch and its clipped gradient in ``.grad``; the parameters are untouched."""
+        discounts = data.discounts if data.discounts is not None else self.gamma
+        self.policy.reset_noise()
+        target = self.td_target(data.rewards, data.next_observations, data.dones, discounts)
+        current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
+        loss = (F.mse_loss if self.loss == "mse" else F.smooth_l1_loss)(current, target)
+        self.policy.optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
+        # only the online network has gradients (SB3 passes every policy parameter; the others have none);
+        # foreach: one call for all the norms and one for the scaling, the same numbers as the loop
+        th.nn.utils.clip_grad_norm_(list(self.q_net.parameters()), self.max_grad_norm, foreach=True)
+        return float(loss.item())
+
+    # --- the update prepared while the env steps ------------------------------------------------------
+    def _setup_learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> tuple[int, BaseCallback]:
+        out = super()._setup_learn(total_timesteps, *args, **kwargs)
+        self._ahead = None
+        if self._can_update_ahead() and not isinstance(self.env, UpdateAheadVecEnv):
+            assert self.env is not None  # _can_update_ahead checked it
+            self.env = UpdateAheadVecEnv(self.env, self)
+        return out
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_ahead"]
+
+    def _can_update_ahead(self) -> bool:
+        """One env in a subprocess, one update per step from a plain replay buffer: then the gradient of
+        the next update can be computed while the env steps (``prepare_update``)."""
+        env = self.env
+        while isinstance(env, VecEnvWrapper) and not isinstance(env, UpdateAheadVecEnv):
+            env = env.venv
+        rb = self.replay_buffer
+        return (
+            isinstance(env, SubprocVecEnv | UpdateAheadVecEnv)
+            and self.n_envs == 1
+            and isinstance(self.train_freq, TrainFreq)
+            and (self.train_freq.frequency, self.train_freq.unit) == (1, TrainFrequencyUnit.STEP)
+            and self.gradient_steps == 1
+            and self._vec_normalize_env is None
+            and type(rb) in (ReplayBuffer, PDRLReplayBuffer)
+            and rb is not None
+            and not rb.optimize_memory_usage
+        )
+
+    def prepare_update(self) -> None:
+        """Compute the gradient of this step's update before the env's result arrives, where that gives
+        the same update: called between sending the action to the env subprocess and reading its reply.
+
+        SB3's order for a step is: env step, store the transition, maybe copy the target network, then
+        ``train()`` draws a minibatch (``np.random.randint`` over the filled rows, then the env column)
+        and updates. Here the rows are drawn first, from the range the buffer will have after the store;
+        nothing in between draws from numpy's global RNG (the env runs in its own process), so the draws
+        are the same. When no drawn row is the one this step's transition will overwrite, the minibatch
+        already holds its final values, and the loss and its clipped gradient are computed now; the
+        parameters, the optimiser and the counters change only in ``train()``, after the callbacks, as in
+        SB3. When a drawn row is this step's, ``train()`` samples those rows after the store. A step that
+        copies the target network (or pushes an Averaged-DQN snapshot) before its update is left to
+        ``train()`` entirely."""
+        self._ahead = None
+        rb = self.replay_buffer
+        assert rb is not None  # _can_update_ahead checked it
+        if self.num_timesteps + self.n_envs <= self.learning_starts:
+            return  # learn() trains only after the warm-up
+        if (self._n_calls + 1) % max(self.target_update_interval // self.n_envs, 1) == 0:
+            return  # _on_step copies the target network before this update
+        upper = rb.buffer_size if rb.full or rb.pos + 1 == rb.buffer_size else rb.pos + 1
+        rows = np.random.randint(0, upper, size=self.batch_size)  # noqa: NPY002 - SB3's global draw, as in sample()
+        step = self.num_timesteps + self.n_envs
+        if np.any(rows == rb.pos):
+            self._ahead = Ahead(step, rows, None)
+            return
+        self.policy.set_training_mode(True)
+        self._ahead = Ahead(step, rows, self._gradient(rb._get_samples(rows)))
 
     def _on_step(self) -> None:
         super()._on_step()  # counts the call, maybe copies the online net into the target, epsilon
@@ -111,7 +224,31 @@ class PDRLDQN(DQN):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         if not deterministic:
             self.policy.reset_noise()
-        return super().predict(observation, state, episode_start, deterministic)
+        if not self._plain_batch(observation, state):
+            return super().predict(observation, state, episode_start, deterministic)
+        # SB3's DQN.predict and BasePolicy.predict for a batch of Box observations, without their generic
+        # checks and conversions: the same random draws in the same order, the same actions
+        assert isinstance(observation, np.ndarray)  # checked by _plain_batch
+        if not deterministic and np.random.rand() < self.exploration_rate:  # noqa: NPY002 - SB3's global draw
+            return np.array([self.action_space.sample() for _ in range(len(observation))]), None
+        if self.policy.training:
+            self.policy.set_training_mode(False)
+        with th.no_grad():
+            actions = self.policy._predict(th.from_numpy(observation), deterministic=deterministic)
+        return actions.numpy(), None
+
+    def _plain_batch(self, observation: Any, state: Any) -> bool:
+        """A float32 batch of flat Box observations on the CPU: the case ``predict`` takes a short cut for."""
+        space = self.observation_space
+        return (
+            state is None
+            and isinstance(observation, np.ndarray)
+            and observation.dtype == np.float32
+            and isinstance(space, spaces.Box)
+            and observation.shape[1:] == space.shape
+            and len(space.shape) == 1
+            and self.device.type == "cpu"
+        )
 
     def _update_current_progress_remaining(self, num_timesteps: int, total_timesteps: int) -> None:
         if self.episode_budget:
