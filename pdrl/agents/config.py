@@ -210,6 +210,9 @@ def make_agent(
             net_arch=list(r.net_arch),
             activation_fn=th.nn.ReLU,
             optimizer_class=th.optim.Adam,
+            # one fused kernel for the whole Adam step instead of ~8 tensor ops per parameter: about a sixth
+            # of an update on this CPU; the same Adam, rounded differently in the last bit (~3e-8 after 300 steps)
+            optimizer_kwargs=dict(fused=True),
             dueling=bool(r.dueling),
             noisy=bool(r.noisy),
             sigma0=r.sigma0,
