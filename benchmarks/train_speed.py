@@ -135,7 +135,8 @@ def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
     import subprocess
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out: dict = {"ours": [], "sb3": [], "ratio_wall": [], "ratio_cpu": []}
+    out: dict = {"ours": [], "sb3": [], "before": [], "ratio_wall": [], "ratio_cpu": [],
+                 "before_ratio_wall": [], "before_ratio_cpu": []}
     with tempfile.TemporaryDirectory() as runs:
         cmds = {
             "ours": [sys.executable, str(ROOT / "train.py"), "--variant", args.variants[0], "--timesteps",
@@ -144,14 +145,23 @@ def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
             "sb3": [sys.executable, str(Path(__file__).resolve()), "--plain-sb3-process", "--steps", str(args.steps),
                     "--plain-env-kwargs", json.dumps(env_kwargs)],
         }  # fmt: skip
-        print("ours:", " ".join(cmds["ours"][1:]))
-        print("sb3: ", " ".join(cmds["sb3"][1:]))
+        order = ["ours", "sb3"]
+        if args.before:  # another checkout's train.py (e.g. a git worktree of an older commit), same data
+            before = Path(args.before).resolve()
+            cmds["before"] = [sys.executable, str(before / "train.py"), *cmds["ours"][2:]]
+            cmds["before"].remove("--vec-env")
+            cmds["before"].remove(args.vec_env)
+            order.append("before")
+        for who, cmd in cmds.items():
+            print(f"{who + ':':<8}", " ".join(cmd[1:]))
         for r in range(args.repeats):
             times = {}
-            for who in (("ours", "sb3") if r % 2 == 0 else ("sb3", "ours")):
+            for who in (order if r % 2 == 0 else order[::-1]):
+                env["PYTHONPATH"] = str(Path(args.before).resolve()) if who == "before" else str(ROOT)
                 ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t0 = time.perf_counter()
-                p = subprocess.run(cmds[who], cwd=ROOT, env=env, capture_output=True, text=True)
+                cwd = Path(args.before).resolve() if who == "before" else ROOT
+                p = subprocess.run(cmds[who], cwd=cwd, env=env, capture_output=True, text=True)
                 wall = time.perf_counter() - t0
                 ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 if p.returncode != 0:
@@ -162,10 +172,19 @@ def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
             rw, rc = times["sb3"][0] / times["ours"][0], times["sb3"][1] / times["ours"][1]
             out["ratio_wall"].append(rw)
             out["ratio_cpu"].append(rc)
-            print(f"repeat {r + 1}: ours {times['ours'][0]:6.1f} s wall {times['ours'][1]:6.1f} s CPU | "
-                  f"sb3 {times['sb3'][0]:6.1f} s wall {times['sb3'][1]:6.1f} s CPU | "
-                  f"speed vs SB3 {rw:.2f}x wall, {rc:.2f}x CPU   (load {os.getloadavg()[0]:.1f})", flush=True)
-    for k in ("ratio_wall", "ratio_cpu"):
+            line = (f"repeat {r + 1}: ours {times['ours'][0]:6.1f} s wall {times['ours'][1]:6.1f} s CPU | "
+                    f"sb3 {times['sb3'][0]:6.1f} s wall {times['sb3'][1]:6.1f} s CPU | "
+                    f"ours vs SB3 {rw:.2f}x wall, {rc:.2f}x CPU")
+            if "before" in times:
+                bw, bc = times["sb3"][0] / times["before"][0], times["sb3"][1] / times["before"][1]
+                out["before_ratio_wall"].append(bw)
+                out["before_ratio_cpu"].append(bc)
+                line += (f" | before {times['before'][0]:6.1f} s wall {times['before'][1]:6.1f} s CPU, "
+                         f"vs SB3 {bw:.2f}x wall, {bc:.2f}x CPU")
+            print(f"{line}   (load {os.getloadavg()[0]:.1f})", flush=True)
+    for k in ("ratio_wall", "ratio_cpu", "before_ratio_wall", "before_ratio_cpu"):
+        if not out[k]:
+            continue
         v = np.array(out[k])
         print(f"{k}: median {np.median(v):.2f}x, min {v.min():.2f}x, max {v.max():.2f}x over {len(v)} pairs")
     return out
@@ -239,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="--breakdown / --whole: interleaved repeats")
     ap.add_argument("--vec-env", default="auto", choices=("auto", "subproc", "dummy"),
                     help="--breakdown / --whole: our trainer's vec env (train.py's --vec-env)")
+    ap.add_argument("--before", default=None, metavar="CHECKOUT",
+                    help="--whole: also time CHECKOUT/train.py (another checkout, e.g. a git worktree of an "
+                         "older commit), in the same alternation")
     ap.add_argument("--plain-sb3-process", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--plain-env-kwargs", default="{}", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

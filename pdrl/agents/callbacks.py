@@ -13,6 +13,7 @@ import json
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -148,7 +149,7 @@ class RunCallback(BaseCallback):
         timestep_budget: int | None,
         checkpoint_every: int,
         eval_every: int,
-        eval_env: VecEnv | None,
+        eval_env: VecEnv | Callable[[], VecEnv] | None,
         eval_episodes: int,
         eval_seed: int | None,
         state: RunState | None = None,
@@ -160,7 +161,7 @@ class RunCallback(BaseCallback):
         self.timestep_budget = timestep_budget
         self.checkpoint_every = checkpoint_every
         self.eval_every = eval_every
-        self.eval_env = eval_env
+        self._eval_env = eval_env
         self.eval_episodes = eval_episodes
         self.eval_seed = eval_seed
         self.state = state or RunState(next_checkpoint=checkpoint_every, next_eval=eval_every)
@@ -172,6 +173,21 @@ class RunCallback(BaseCallback):
         self._bar: Any = None
         self._t0 = time.time()
         self._open = False
+
+    @property
+    def eval_env(self) -> VecEnv | None:
+        """The evaluation env; one given as a factory is made at the first evaluation."""
+        if callable(self._eval_env) and not isinstance(self._eval_env, VecEnv):
+            self._eval_env = self._eval_env()
+        return self._eval_env
+
+    @eval_env.setter
+    def eval_env(self, env: VecEnv | Callable[[], VecEnv] | None) -> None:
+        self._eval_env = env
+
+    @property
+    def eval_env_made(self) -> bool:
+        return self._eval_env is None or isinstance(self._eval_env, VecEnv)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def _on_training_start(self) -> None:
@@ -273,7 +289,7 @@ class RunCallback(BaseCallback):
     # --- consistent points: checkpoints and evaluation -----------------------------------------
     def _on_rollout_end(self) -> None:
         t = self.model.num_timesteps
-        if self.eval_env is not None and self.eval_every > 0 and t >= self.state.next_eval:
+        if self._eval_env is not None and self.eval_every > 0 and t >= self.state.next_eval:
             self.state.next_eval = (t // self.eval_every + 1) * self.eval_every
             self.run_evaluation()
         if self.checkpoint_every > 0 and t >= self.state.next_checkpoint:

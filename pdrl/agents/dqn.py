@@ -142,11 +142,13 @@ class PDRLDQN(DQN):
         target = self.td_target(data.rewards, data.next_observations, data.dones, discounts)
         current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
         loss = (F.mse_loss if self.loss == "mse" else F.smooth_l1_loss)(current, target)
-        self.policy.optimizer.zero_grad()
+        # the optimiser's parameters; only they get gradients (SB3 clips every policy parameter: the others have none)
+        params = [p for group in self.policy.optimizer.param_groups for p in group["params"]]
+        for p in params:  # optimizer.zero_grad() (set_to_none) without its profiling wrapper
+            p.grad = None
         loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
-        # only the online network has gradients (SB3 passes every policy parameter; the others have none);
         # foreach: one call for all the norms and one for the scaling, the same numbers as the loop
-        th.nn.utils.clip_grad_norm_(list(self.q_net.parameters()), self.max_grad_norm, foreach=True)
+        th.nn.utils.clip_grad_norm_(params, self.max_grad_norm, foreach=True)
         return float(loss.item())
 
     # --- the update prepared while the env steps ------------------------------------------------------

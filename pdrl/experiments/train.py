@@ -399,12 +399,15 @@ def uses_subprocesses(cfg: TrainConfig, split: str, n: int) -> bool:
     return n > 1 or (cfg.is_pdrl_env and split != "train")
 
 
-def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int, workers: EnvWorkers | None = None) -> Any:
-    """``n`` envs of ``split``. With ``workers``, an env's error in its subprocess becomes an EnvFailure
-    with the env's message, and ``workers.close()`` closes the vec env."""
+def make_vec_env(cfg: TrainConfig, split: str, n: int, seed: int, workers: EnvWorkers | None = None,
+                 *, subproc: bool | None = None) -> Any:
+    """``n`` envs of ``split`` (in subprocesses when ``subproc``; None: ``uses_subprocesses``). With
+    ``workers``, an env's error in its subprocess becomes an EnvFailure with the env's message, and
+    ``workers.close()`` closes the vec env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    subproc = uses_subprocesses(cfg, split, n)
+    if subproc is None:
+        subproc = uses_subprocesses(cfg, split, n)
     kwargs = [cfg.env_kwargs_for(split, seed + i) for i in range(n)]
     if not subproc:
         venv: DummyVecEnv | SubprocVecEnv = DummyVecEnv([env_factory(cfg.env_id, kw) for kw in kwargs])
@@ -532,7 +535,11 @@ def _learn(cfg: TrainConfig, run_dir: Path, ckpt: Path | None, workers: EnvWorke
     from pdrl.agents.dqn import PDRLDQN
 
     env = make_vec_env(cfg, "train", cfg.n_envs, cfg.seed, workers)
-    eval_env = make_vec_env(cfg, "validation", 1, cfg.seed + 10_000, workers) if cfg.eval_every > 0 else None
+
+    def make_eval_env() -> Any:  # at the first evaluation: a run without one before the end needs no subprocess
+        return make_vec_env(cfg, "validation", 1, cfg.seed + 10_000, workers)
+
+    eval_env = make_eval_env if cfg.eval_every > 0 else None
     if ckpt is None:
         model = make_agent(cfg.agent, env, seed=cfg.seed, episode_budget=cfg.episodes, device=cfg.device)
         state = None
@@ -572,6 +579,11 @@ def _learn(cfg: TrainConfig, run_dir: Path, ckpt: Path | None, workers: EnvWorke
             reset_num_timesteps=ckpt is None,
         )
     if eval_env is not None:  # the final policy competes for best_model too
+        if not callback.eval_env_made and not uses_subprocesses(cfg, "train", cfg.n_envs):
+            # no evaluation yet and training is over: the training env's simulation (in this process) is
+            # closed, so the evaluation env can run here instead of starting a subprocess (the same episodes)
+            close_vec_env(env)
+            callback.eval_env = make_vec_env(cfg, "validation", 1, cfg.seed + 10_000, workers, subproc=False)
         callback.init_callback(model)
         callback.open()
         callback.run_evaluation()

@@ -256,3 +256,33 @@ def test_bad_env_option_is_reported_before_any_subprocess(capsys, tmp_path):
     rc, err = run_main(capsys, "--predictor-checkpoint", "p.pt", "--runs-dir", str(tmp_path))
     assert rc == 2 and "--state predicted" in err
     assert not list(tmp_path.iterdir())
+
+
+def test_pdrl_env_in_process_and_in_a_subprocess_train_the_same(tmp_path):
+    """One env: in-process (the default; the final evaluation then runs in-process too, after the training
+    env closed) and in a subprocess (updates prepared while the env steps; evaluation in a subprocess)
+    give the same episodes, losses and evaluation."""
+    from pdrl.sim import scenes
+
+    scn = tmp_path / "scenes"
+    scenes.write_scene(scn, scenes.traffic(seed=1, minutes=1.0), recording=1, stretch=(0.0, 420.0))
+    env_kwargs = json.dumps({"scenario_dir": str(scn), "recordings": [1]})
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = {
+        vec: subprocess.Popen(
+            [sys.executable, str(ROOT / "train.py"), "--variant", "noisy", "--timesteps", "150",
+             "--learning-starts", "30", "--buffer-size", "100", "--target-update-interval", "40",
+             "--eval-every", "1000", "--eval-episodes", "2", "--checkpoint-every", "0", "--env-kwargs", env_kwargs,
+             "--runs-dir", str(tmp_path / vec), "--no-progress", "--seed", "4", "--vec-env", vec],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        for vec in ("auto", "subproc")
+    }
+    for p in procs.values():
+        finish(p, timeout=180)
+    runs = {vec: only_run_dir(tmp_path / vec) for vec in procs}
+    eps = {vec: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows(run / "episodes.csv")]
+           for vec, run in runs.items()}
+    assert eps["auto"] == eps["subproc"] and any(r["loss"] for r in eps["auto"])
+    assert rows(runs["auto"] / "eval.csv") == rows(runs["subproc"] / "eval.csv")
+    assert len(rows(runs["auto"] / "eval.csv")) == 1
