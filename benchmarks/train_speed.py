@@ -23,7 +23,8 @@ hyperparameters and the env in-process, interleaved ``--repeats`` times in this 
 (its defaults: checkpoint, final evaluation, logs, progress bar) against a plain SB3 DQN script with
 the same hyperparameters (MLP 128-128, lr 1e-4, buffer 10,000, batch 32, gamma 0.95, 1,000 warm-up,
 target every 1,000, one update per step, one torch thread, the env in-process), alternated
-``--repeats`` times; wall and CPU seconds of each process and the ratio within each pair.
+``--repeats`` times; wall and CPU seconds of each process tree (its env subprocesses included, read
+from /proc) and the ratio within each pair.
 
 Scenarios: the synthetic default (``make convert-highd``) when it exists, else two recordings of
 crafted free-flowing traffic written to a temporary folder (pdrl.sim.scenes), which has the
@@ -39,6 +40,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -129,9 +131,40 @@ def plain_sb3_process(steps: int, seed: int, env_kwargs: dict) -> int:
     return 0
 
 
+def tree_cpu_seconds(proc: Any, every: float = 0.05) -> float:
+    """Wait for ``proc``; the CPU seconds of it and of every process below it (env subprocesses, which
+    multiprocessing's forkserver starts as its own children, so that the parent's rusage misses them),
+    from /proc, polled every ``every`` s (a process that ends loses at most its last interval)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    seen: dict[int, float] = {}
+    root = proc.pid
+    while True:
+        parents: dict[int, int] = {}
+        cpu: dict[int, float] = {}
+        for d in os.listdir("/proc"):
+            if not d.isdigit():
+                continue
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    f = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parents[int(d)] = int(f[1])
+            cpu[int(d)] = (int(f[11]) + int(f[12])) / tick
+        for pid, c in cpu.items():
+            p, depth = pid, 0
+            while p not in (root, 0, 1) and depth < 20:
+                p, depth = parents.get(p, 0), depth + 1
+            if p == root:
+                seen[pid] = max(seen.get(pid, 0.0), c)
+        if proc.poll() is not None:
+            break
+        time.sleep(every)
+    return sum(seen.values())
+
+
 def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
     """Alternate ``train.py`` and the plain SB3 process; wall and CPU seconds (children included)."""
-    import resource
     import subprocess
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -158,15 +191,15 @@ def run_whole(args: argparse.Namespace, env_kwargs: dict) -> dict:
             times = {}
             for who in (order if r % 2 == 0 else order[::-1]):
                 env["PYTHONPATH"] = str(Path(args.before).resolve()) if who == "before" else str(ROOT)
-                ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                t0 = time.perf_counter()
                 cwd = Path(args.before).resolve() if who == "before" else ROOT
-                p = subprocess.run(cmds[who], cwd=cwd, env=env, capture_output=True, text=True)
-                wall = time.perf_counter() - t0
-                ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                if p.returncode != 0:
-                    raise SystemExit(f"{who} failed:\n{p.stderr[-3000:]}")
-                cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+                t0 = time.perf_counter()
+                with tempfile.TemporaryFile("w+") as err:
+                    p = subprocess.Popen(cmds[who], cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=err, text=True)
+                    cpu = tree_cpu_seconds(p)
+                    wall = time.perf_counter() - t0
+                    if p.returncode != 0:
+                        err.seek(0)
+                        raise SystemExit(f"{who} failed:\n{err.read()[-3000:]}")
                 times[who] = (wall, cpu)
                 out[who].append({"wall_s": wall, "cpu_s": cpu})
             rw, rc = times["sb3"][0] / times["ours"][0], times["sb3"][1] / times["ours"][1]
