@@ -5,12 +5,11 @@ milliseconds per decision for each. The parts (nested ones are reported without 
 
 - ``env step``: the env's own ``step`` (and its resets), timed inside the env process by a wrapper;
 - ``vec-env round trip``: the vectorised env's ``step`` minus the env's own time (pipes, pickling,
-  the subprocess' wake-up, auto-reset bookkeeping; for an in-process env just the wrapper layers) and
-  minus the update PDRLDQN prepares while a subprocess env steps (``prepare_update``, counted in the
-  update's parts); negative when that work overlapped the env step;
+  the subprocess' wake-up, auto-reset bookkeeping; for an in-process env just the wrapper layers);
 - ``action``: choosing the action (``_sample_action``: obs to tensor, forward, argmax / epsilon);
 - ``store``: ``_store_transition`` (copies into the replay buffer);
-- ``sample``: replay-buffer sampling without its tensor conversion; ``to tensor``: that conversion;
+- ``sample``: replay-buffer sampling (``_get_samples``) without SB3's tensor conversion (``to_torch``,
+  ``to tensor``; PDRLReplayBuffer wraps the arrays inside ``sample`` instead);
 - ``target fwd``, ``online fwd``: the forward passes of the target / online network during updates
   (both networks and, for Averaged DQN, the snapshots);
 - ``backward``, ``clip grad``, ``optimiser``: ``loss.backward()``, the gradient clip, ``optimizer.step()``;
@@ -137,20 +136,9 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
 
     def setup_learn(*a: Any, **k: Any) -> Any:
         out = orig_setup(*a, **k)
-        env = model.env  # the vec env itself, or PDRLDQN's UpdateAheadVecEnv around it
+        env = model.env  # the vec env as the model steps it (a wrapper, if the model put one around it)
         env.step = tm.wrap(env.step, "vec step")
         rb_holder["env"] = env
-        if hasattr(model, "prepare_update"):
-            prepare = model.prepare_update
-
-            def prepare_update() -> Any:
-                in_train[0] = True
-                try:
-                    return tm.wrap(prepare, "ahead")()
-                finally:
-                    in_train[0] = False
-
-            model.prepare_update = prepare_update
         rb = model.replay_buffer
         rb_holder["rb"] = rb
         rb._get_samples = tm.wrap(rb._get_samples, "sample")
@@ -186,16 +174,13 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
             for attr in ("_get_samples", "to_torch"):
                 rb_holder["rb"].__dict__.pop(attr, None)
         rb_holder["env"].__dict__.pop("step", None)
-        model.__dict__.pop("prepare_update", None)
     n = model.num_timesteps - n0
     ms = 1000.0 / n
     # "sample" includes "to tensor" (a child); the forwards are children of "train" (or of td_target)
     train_children = sum(tm.s[k] for k in ("sample", "target fwd", "online fwd", "backward", "clip grad", "optimiser"))
-    # the update prepared during the env step ("ahead") is part of "vec step": take it out there, and
-    # count it with train() (its sampling, forwards, backward and clip are in their own parts)
     out = {
         "env step": env_s * ms,
-        "vec-env round trip": (tm.s["vec step"] - tm.s["ahead"] - env_s) * ms,
+        "vec-env round trip": (tm.s["vec step"] - env_s) * ms,
         "action": tm.s["action"] * ms,
         "store": tm.s["store"] * ms,
         "sample": (tm.s["sample"] - tm.s["to tensor"]) * ms,
@@ -205,7 +190,7 @@ def breakdown(model: Any, venv: Any, steps: int, callback: Any = None) -> dict[s
         "backward": tm.s["backward"] * ms,
         "clip grad": tm.s["clip grad"] * ms,
         "optimiser": tm.s["optimiser"] * ms,
-        "update rest": (tm.s["train"] + tm.s["ahead"] - train_children) * ms,
+        "update rest": (tm.s["train"] - train_children) * ms,
         "target/snapshots": tm.s["target/snapshots"] * ms,
         "callbacks": tm.s["callbacks"] * ms,
     }

@@ -15,17 +15,13 @@ target and snapshots); deterministic prediction uses the mean weights.
 
 from __future__ import annotations
 
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.type_aliases import ReplayBufferSamples, TrainFreq, TrainFrequencyUnit
-from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from torch.nn import functional as F
 
 from pdrl.agents.buffers import PDRLReplayBuffer
@@ -33,36 +29,6 @@ from pdrl.agents.noisy import mean_weights
 from pdrl.agents.policies import PDRLPolicy
 
 LOSSES = ("mse", "huber")
-
-
-class Ahead(NamedTuple):
-    """An update prepared during the env step (``PDRLDQN.prepare_update``)."""
-
-    step: int
-    """``num_timesteps`` of the ``train()`` call it belongs to."""
-    rows: np.ndarray
-    """The replay rows drawn for it."""
-    loss: float | None
-    """Its loss, its gradient in ``.grad``; None: the rows include this step's transition, not yet stored."""
-
-
-class UpdateAheadVecEnv(VecEnvWrapper):
-    """Sends the action to the env, lets the model prepare its update, then waits for the env."""
-
-    def __init__(self, venv: VecEnv, model: PDRLDQN) -> None:
-        super().__init__(venv)
-        self.model = model
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
-
-    def step_wait(self) -> VecEnvStepReturn:
-        return self.venv.step_wait()
-
-    def step(self, actions: np.ndarray) -> VecEnvStepReturn:
-        self.venv.step_async(actions)
-        self.model.prepare_update()
-        return self.venv.step_wait()
 
 
 class PDRLDQN(DQN):
@@ -93,7 +59,6 @@ class PDRLDQN(DQN):
         self.loss = loss
         self.episode_budget = episode_budget
         self.last_loss = float("nan")
-        self._ahead: Ahead | None = None
         kwargs.setdefault("replay_buffer_class", PDRLReplayBuffer)
         super().__init__(policy, env, **kwargs)
 
@@ -117,18 +82,10 @@ class PDRLDQN(DQN):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        ahead, self._ahead = self._ahead, None
-        if ahead is not None and (ahead.step != self.num_timesteps or gradient_steps != 1 or batch_size != self.batch_size):
-            raise RuntimeError("PDRLDQN: an update prepared ahead does not belong to this train() call")
         losses = []
         for _ in range(gradient_steps):
-            if ahead is not None and ahead.loss is not None:
-                loss = ahead.loss  # its gradient is in the parameters' .grad
-            elif ahead is not None:  # the rows were drawn ahead; one of them is this step's transition
-                loss = self._gradient(self.replay_buffer._get_samples(ahead.rows))  # type: ignore[union-attr]
-            else:
-                loss = self._gradient(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env))  # type: ignore[union-attr]
-            losses.append(loss)
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            losses.append(self._gradient(data))
             self.policy.optimizer.step()
         self._n_updates += gradient_steps
         self.last_loss = losses[0] if len(losses) == 1 else float(np.mean(losses))
@@ -150,67 +107,6 @@ class PDRLDQN(DQN):
         # foreach: one call for all the norms and one for the scaling, the same numbers as the loop
         th.nn.utils.clip_grad_norm_(params, self.max_grad_norm, foreach=True)
         return float(loss.item())
-
-    # --- the update prepared while the env steps ------------------------------------------------------
-    def _setup_learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> tuple[int, BaseCallback]:
-        out = super()._setup_learn(total_timesteps, *args, **kwargs)
-        self._ahead = None
-        if self._can_update_ahead() and not isinstance(self.env, UpdateAheadVecEnv):
-            assert self.env is not None  # _can_update_ahead checked it
-            self.env = UpdateAheadVecEnv(self.env, self)
-        return out
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_ahead"]
-
-    def _can_update_ahead(self) -> bool:
-        """One env in a subprocess, one update per step from a plain replay buffer: then the gradient of
-        the next update can be computed while the env steps (``prepare_update``)."""
-        env = self.env
-        while isinstance(env, VecEnvWrapper) and not isinstance(env, UpdateAheadVecEnv):
-            env = env.venv
-        rb = self.replay_buffer
-        return (
-            isinstance(env, SubprocVecEnv | UpdateAheadVecEnv)
-            and self.n_envs == 1
-            and isinstance(self.train_freq, TrainFreq)
-            and (self.train_freq.frequency, self.train_freq.unit) == (1, TrainFrequencyUnit.STEP)
-            and self.gradient_steps == 1
-            and self._vec_normalize_env is None
-            and type(rb) in (ReplayBuffer, PDRLReplayBuffer)
-            and rb is not None
-            and not rb.optimize_memory_usage
-        )
-
-    def prepare_update(self) -> None:
-        """Compute the gradient of this step's update before the env's result arrives, where that gives
-        the same update: called between sending the action to the env subprocess and reading its reply.
-
-        SB3's order for a step is: env step, store the transition, maybe copy the target network, then
-        ``train()`` draws a minibatch (``np.random.randint`` over the filled rows, then the env column)
-        and updates. Here the rows are drawn first, from the range the buffer will have after the store;
-        nothing in between draws from numpy's global RNG (the env runs in its own process), so the draws
-        are the same. When no drawn row is the one this step's transition will overwrite, the minibatch
-        already holds its final values, and the loss and its clipped gradient are computed now; the
-        parameters, the optimiser and the counters change only in ``train()``, after the callbacks, as in
-        SB3. When a drawn row is this step's, ``train()`` samples those rows after the store. A step that
-        copies the target network (or pushes an Averaged-DQN snapshot) before its update is left to
-        ``train()`` entirely."""
-        self._ahead = None
-        rb = self.replay_buffer
-        assert rb is not None  # _can_update_ahead checked it
-        if self.num_timesteps + self.n_envs <= self.learning_starts:
-            return  # learn() trains only after the warm-up
-        if (self._n_calls + 1) % max(self.target_update_interval // self.n_envs, 1) == 0:
-            return  # _on_step copies the target network before this update
-        upper = rb.buffer_size if rb.full or rb.pos + 1 == rb.buffer_size else rb.pos + 1
-        rows = np.random.randint(0, upper, size=self.batch_size)  # noqa: NPY002 - SB3's global draw, as in sample()
-        step = self.num_timesteps + self.n_envs
-        if np.any(rows == rb.pos):
-            self._ahead = Ahead(step, rows, None)
-            return
-        self.policy.set_training_mode(True)
-        self._ahead = Ahead(step, rows, self._gradient(rb._get_samples(rows)))
 
     def _on_step(self) -> None:
         super()._on_step()  # counts the call, maybe copies the online net into the target, epsilon

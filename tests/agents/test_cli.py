@@ -259,9 +259,8 @@ def test_bad_env_option_is_reported_before_any_subprocess(capsys, tmp_path):
 
 
 def test_pdrl_env_in_process_and_in_a_subprocess_train_the_same(tmp_path):
-    """One env: in-process (the default; the final evaluation then runs in-process too, after the training
-    env closed) and in a subprocess (updates prepared while the env steps; evaluation in a subprocess)
-    give the same episodes, losses and evaluation."""
+    """One env in-process (the default; the final evaluation then runs in-process too, after the training
+    env closed) and in a subprocess (the evaluation too) give the same episodes, losses and evaluation."""
     from pdrl.sim import scenes
 
     scn = tmp_path / "scenes"
