@@ -19,9 +19,12 @@ from typing import Any, Literal
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from torch.nn import functional as F
 
+from pdrl.agents.buffers import PDRLReplayBuffer
 from pdrl.agents.noisy import mean_weights
 from pdrl.agents.policies import PDRLPolicy
 
@@ -56,6 +59,7 @@ class PDRLDQN(DQN):
         self.loss = loss
         self.episode_budget = episode_budget
         self.last_loss = float("nan")
+        kwargs.setdefault("replay_buffer_class", PDRLReplayBuffer)
         super().__init__(policy, env, **kwargs)
 
     # --- the target hook -------------------------------------------------------------------------
@@ -78,24 +82,31 @@ class PDRLDQN(DQN):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
         losses = []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = data.discounts if data.discounts is not None else self.gamma
-            self.policy.reset_noise()
-            target = self.td_target(data.rewards, data.next_observations, data.dones, discounts)
-            current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
-            loss = loss_fn(current, target)
-            losses.append(loss.item())
-            self.policy.optimizer.zero_grad()
-            loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            losses.append(self._gradient(data))
             self.policy.optimizer.step()
         self._n_updates += gradient_steps
-        self.last_loss = float(np.mean(losses))
+        self.last_loss = losses[0] if len(losses) == 1 else float(np.mean(losses))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", self.last_loss)
+
+    def _gradient(self, data: ReplayBufferSamples) -> float:
+        """The TD loss of one minibatch and its clipped gradient in ``.grad``; the parameters are untouched."""
+        discounts = data.discounts if data.discounts is not None else self.gamma
+        self.policy.reset_noise()
+        target = self.td_target(data.rewards, data.next_observations, data.dones, discounts)
+        current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
+        loss = (F.mse_loss if self.loss == "mse" else F.smooth_l1_loss)(current, target)
+        # the optimiser's parameters; only they get gradients (SB3 clips every policy parameter: the others have none)
+        params = [p for group in self.policy.optimizer.param_groups for p in group["params"]]
+        for p in params:  # optimizer.zero_grad() (set_to_none) without its profiling wrapper
+            p.grad = None
+        loss.backward()  # type: ignore[no-untyped-call]  # torch leaves Tensor.backward unannotated
+        # foreach: one call for all the norms and one for the scaling, the same numbers as the loop
+        th.nn.utils.clip_grad_norm_(params, self.max_grad_norm, foreach=True)
+        return float(loss.item())
 
     def _on_step(self) -> None:
         super()._on_step()  # counts the call, maybe copies the online net into the target, epsilon
@@ -111,7 +122,31 @@ class PDRLDQN(DQN):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         if not deterministic:
             self.policy.reset_noise()
-        return super().predict(observation, state, episode_start, deterministic)
+        if not self._plain_batch(observation, state):
+            return super().predict(observation, state, episode_start, deterministic)
+        # SB3's DQN.predict and BasePolicy.predict for a batch of Box observations, without their generic
+        # checks and conversions: the same random draws in the same order, the same actions
+        assert isinstance(observation, np.ndarray)  # checked by _plain_batch
+        if not deterministic and np.random.rand() < self.exploration_rate:  # noqa: NPY002 - SB3's global draw
+            return np.array([self.action_space.sample() for _ in range(len(observation))]), None
+        if self.policy.training:
+            self.policy.set_training_mode(False)
+        with th.no_grad():
+            actions = self.policy._predict(th.from_numpy(observation), deterministic=deterministic)
+        return actions.numpy(), None
+
+    def _plain_batch(self, observation: Any, state: Any) -> bool:
+        """A float32 batch of flat Box observations on the CPU: the case ``predict`` takes a short cut for."""
+        space = self.observation_space
+        return (
+            state is None
+            and isinstance(observation, np.ndarray)
+            and observation.dtype == np.float32
+            and isinstance(space, spaces.Box)
+            and observation.shape[1:] == space.shape
+            and len(space.shape) == 1
+            and self.device.type == "cpu"
+        )
 
     def _update_current_progress_remaining(self, num_timesteps: int, total_timesteps: int) -> None:
         if self.episode_budget:
