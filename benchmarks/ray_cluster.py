@@ -175,21 +175,10 @@ def _ours(temp: Path, sessions: set[int]) -> set[int]:
 
 
 def write_scenarios(root: Path) -> Path:
-    """Four recordings of crafted traffic, test split [3, 4]: the evaluation tests' scenario set."""
+    """The evaluation tests' crafted scenario set (test split [3, 4]) and its config."""
     from pdrl.sim import scenes
 
-    root.mkdir(parents=True, exist_ok=True)
-    for rec in (1, 2, 3, 4):
-        for direction in (1, 2):
-            scenes.write_scene(root, scenes.traffic(seed=10 * rec + direction, minutes=1.0, headway=1.5),
-                               recording=rec, direction=direction, stretch=(0.0, 420.0))
-    toml = root / "cluster.toml"
-    toml.write_text(
-        f'[dataset]\nname = "cluster"\nhighd_dir = "{root}"\nscenario_dir = "{root}"\n'
-        "[splits.drl]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
-        "[splits.predictor]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
-    )
-    return toml
+    return scenes.write_scenario_set(root, "cluster")
 
 
 def sweep_args(scenario: Path, work: Path, name: str) -> list[str]:

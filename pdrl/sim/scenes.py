@@ -133,3 +133,22 @@ def traffic(seed: int = 0, minutes: float = 2.0, lanes: int = 3, headway: float 
                 hid += 1
             t += headway * rng.uniform(0.7, 1.6) * (lane_speed[lane] / lane_speed[0])
     return tracks
+
+
+def write_scenario_set(root: str | Path, name: str = "crafted") -> Path:
+    """Four recordings of crafted traffic (both directions each) and a scenario config naming them,
+    with DRL and predictor splits train [1], validation [2], test [3, 4]; returns the config's path.
+    The scenario set of the evaluation tests and the cluster benchmark."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    for rec in (1, 2, 3, 4):
+        for direction in (1, 2):
+            write_scene(root, traffic(seed=10 * rec + direction, minutes=1.0, headway=1.5),
+                        recording=rec, direction=direction, stretch=(0.0, 420.0))
+    toml = root / f"{name}.toml"
+    toml.write_text(
+        f'[dataset]\nname = "{name}"\nhighd_dir = "{root}"\nscenario_dir = "{root}"\n'
+        "[splits.drl]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
+        "[splits.predictor]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
+    )
+    return toml

@@ -22,20 +22,8 @@ TRAIN_EXTRA = (("checkpoint_every", 0), ("eval_every", 0), ("learning_starts", 1
 
 
 def write_scenarios(root):
-    """Four recordings of crafted traffic (both directions of recording 3 carry the test split);
-    a scenario config naming them, with splits train [1], validation [2], test [3, 4]."""
-    root.mkdir(parents=True, exist_ok=True)
-    for rec in (1, 2, 3, 4):
-        for direction in (1, 2):
-            scenes.write_scene(root, scenes.traffic(seed=10 * rec + direction, minutes=1.0, headway=1.5),
-                               recording=rec, direction=direction, stretch=(0.0, 420.0))
-    toml = root / "evaluate.toml"
-    toml.write_text(
-        f'[dataset]\nname = "evaluate"\nhighd_dir = "{root}"\nscenario_dir = "{root}"\n'
-        "[splits.drl]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
-        "[splits.predictor]\ntrain = [1]\nvalidation = [2]\ntest = [3, 4]\n"
-    )
-    return toml
+    """The crafted scenario set (recordings 1-4; test split [3, 4]) and its config."""
+    return scenes.write_scenario_set(root, "evaluate")
 
 
 def spec_for(variant, state, seed, runs_dir, scenario, checkpoint=None) -> TrainSpec:

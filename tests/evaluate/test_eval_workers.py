@@ -60,26 +60,35 @@ def test_pool_gives_up_on_a_task_that_keeps_killing_its_worker(tmp_path):
 
 
 class Killer(threading.Thread):
-    """``kill -9`` the worker playing a task of ``pool``, once at least one episode is kept in
-    ``out``: the first task seen running (``times`` kills of that same task, each on its new
-    worker), so the kills land in the middle of real episodes."""
+    """``kill -9`` the worker playing a task of ``pool`` once at least one episode is kept in
+    ``out`` (any task when ``out`` is None): the first task seen starting after that (``fresh``) or
+    the first seen running, ``delay`` seconds into it; then, ``times - 1`` more times, that same
+    task again on each new worker, at once. A freshly started task still has all its episodes to
+    play, so its rerun is sure to be running long enough to be killed again."""
 
-    def __init__(self, pool: WorkerPool, out: Path | None, times: int, delay: float = 0.1) -> None:
+    def __init__(self, pool: WorkerPool, out: Path | None, times: int, delay: float = 0.1,
+                 fresh: bool = False) -> None:
         super().__init__(daemon=True)
-        self.pool, self.out, self.times, self.delay = pool, out, times, delay
+        self.pool, self.out, self.times, self.delay, self.fresh = pool, out, times, delay, fresh
         self.killed: list[int] = []
         self.target: str | None = None
+        self.seen: set[str] | None = None
         self.stop = threading.Event()
 
     def run(self) -> None:
         while not self.stop.is_set() and len(self.killed) < self.times:
-            time.sleep(0.05)
+            time.sleep(0.05 if self.target is None else 0.002)
             running = self.pool.running_dir
             if running is None or (self.out is not None
                                    and not any(partial.partial_dir(self.out).glob("*/*.json"))):
                 continue
-            for marker in sorted(running.glob("[0-9]*")):
-                if self.target not in (None, marker.name):
+            markers = sorted(running.glob("[0-9]*"))
+            if self.fresh and self.seen is None:
+                self.seen = {m.name for m in markers}  # running already: not fresh
+                continue
+            for marker in markers:
+                if self.target not in (None, marker.name) or (
+                        self.target is None and self.fresh and marker.name in (self.seen or ())):
                     continue
                 try:
                     pid = int(marker.read_text())
@@ -87,7 +96,8 @@ class Killer(threading.Thread):
                     continue
                 if pid in self.killed:
                     continue
-                time.sleep(self.delay)  # into its task
+                if self.target is None:
+                    time.sleep(self.delay)  # into its task; a rerun is killed at once
                 try:
                     os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:
@@ -126,7 +136,7 @@ def test_worker_dying_again_and_again_stops_then_the_rerun_plays_only_the_rest(
     runs = trained_runs[:2]
     cfg = eval_config(scenario, rule_based=("idm",), retries=1)
     with WorkerPool("process", workers=2, progress=False, max_retries=1) as pool:
-        killer = Killer(pool, out, times=2)
+        killer = Killer(pool, out, times=2, delay=0.02, fresh=True)
         killer.start()
         try:
             with pytest.raises(RuntimeError) as err:
