@@ -288,7 +288,7 @@ def markdown(results: list[dict[str, Any]], args: argparse.Namespace, elapsed: f
                 else f"none ({tried} tried)")
         new_s = (", ".join(f"{c['before']:.1f} {c['action']}: {c['cause']} ({'ego' if c['at_fault'] else 'other'})"
                            for c in new) or "–")
-        warn = "–" if r["cause"] != "cut_in" else f"{_f(r['warn_flag'])} ({_f(r['warn_p'])})"
+        warn = "–" if r["warn_p"] is None else f"{_f(r['warn_flag'])} ({_f(r['warn_p'])})"
         lines.append(
             f"| {r['placement']} | {r['episode']} | {r['scenario']} / {r['ego_id']} | {r['cause']} | {r['other_id']} "
             f"| {', '.join(r['slots_5s']) or '–'} | {_f(r['last_change_s'])} | {warn} | {_at(r['at'][5])} "
@@ -338,6 +338,11 @@ def markdown(results: list[dict[str, Any]], args: argparse.Namespace, elapsed: f
                          + (f"; P >= {IntentionMOBIL.p_min:g} at any TTLC {min(wp):.1f}-{max(wp):.1f} s before" if wp
                             else ""))
             else:
+                flagged = [r for r in cr if r["warn_p"] is not None]
+                line += (f"; the other vehicle's intention flagged a change into the ego's lane in {len(flagged)}"
+                         + (f" ({', '.join(str(r['episode']) for r in flagged)}: "
+                            + ", ".join(f"{_f(r['warn_flag'])} ({_f(r['warn_p'])}) s before" for r in flagged) + ")"
+                            if flagged else ""))
                 for sec in (5, 3, 1):
                     vals = [r["at"][sec] for r in cr if r["at"][sec] is not None]
                     ttc = [v["ttc"] for v in vals if v["ttc"] is not None]
