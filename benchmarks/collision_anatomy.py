@@ -18,7 +18,7 @@ replayed deterministically (the same reset seed, scenario and ego slot) and per 
 
 Replaying the recorded actions is checked to reproduce the collision (same time, cause, vehicle).
 
-    python benchmarks/collision_anatomy.py [--episodes-dir /work/iv/out] [--placements replace,insert]
+    python benchmarks/collision_anatomy.py [--episodes-dir results/information_value] [--placements replace,insert]
         [--window 6] [--stride 1] [--workers 2] [--markdown results/collision_anatomy.md]
 """
 
@@ -358,7 +358,7 @@ def markdown(results: list[dict[str, Any]], args: argparse.Namespace, elapsed: f
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes-dir", default="/work/iv/out",
+    ap.add_argument("--episodes-dir", default="results/information_value",
                     help="folder of information_value.py's cells (replay__PLACEMENT__ground_truth/episodes.csv)")
     ap.add_argument("--placements", default="replace,insert")
     ap.add_argument("--window", type=float, default=6.0, help="counterfactual decisions in the last W s")

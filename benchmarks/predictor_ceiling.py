@@ -20,7 +20,7 @@ validation samples need only a 2 s history (2.7 times as many), the test set sta
 Results: ``runs/ceiling/ceiling-L<longest>[-T<train>]-s<stride>-<older>[-rel].{csv,md}`` (per
 seed, then mean and spread over the seeds). About 1.5 min CPU for the first command:
 
-    PYTHONPATH=. nice -n 10 /work/venv/bin/python benchmarks/predictor_ceiling.py \
+    PYTHONPATH=. nice -n 10 python benchmarks/predictor_ceiling.py \
         --windows 0 1 2 4 6 8 --seeds 0 1 --relative
     # narrower long windows: one instant a second, neighbours only at the newest instant
     ... --windows 0 1 2 4 6 8 --stride 1 --older target --relative
