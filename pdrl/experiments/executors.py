@@ -103,20 +103,21 @@ class WorkerPool:
             self._ray_started = False
 
     def map(self, fn: Callable[[Any], Any], tasks: Sequence[Any], *, desc: str = "tasks",
-            weights: Sequence[int] | None = None) -> list[Any]:
+            weights: Sequence[int] | None = None, bar: bool = True) -> list[Any]:
         """``[fn(t) for t in tasks]`` computed by the workers, in task order.
-        ``weights``: units of work per task for the progress bar (e.g. episodes)."""
+        ``weights``: units of work per task for the progress bar (e.g. episodes). ``bar``: False
+        when the caller shows progress itself."""
         weights = [1] * len(tasks) if weights is None else list(weights)
         if len(weights) != len(tasks):
             raise ValueError("weights must have one entry per task")
         if not tasks:
             return []
         unit = "ep" if sum(weights) != len(tasks) else "task"
-        with tqdm(total=sum(weights), desc=desc, unit=unit, disable=not self.progress,
-                  dynamic_ncols=True) as bar:
+        with tqdm(total=sum(weights), desc=desc, unit=unit, disable=not (self.progress and bar),
+                  dynamic_ncols=True) as pbar:
             if self.backend == "process":
-                return self._map_process(fn, tasks, bar, weights)
-            return self._map_ray(fn, tasks, bar, weights, desc)
+                return self._map_process(fn, tasks, pbar, weights)
+            return self._map_ray(fn, tasks, pbar, weights, desc)
 
     def _map_process(self, fn, tasks, bar, weights) -> list[Any]:
         results: list[Any] = [None] * len(tasks)

@@ -32,6 +32,7 @@ from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode,
 from pdrl.envs.rules import RULES, rule_name
 from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
 from pdrl.experiments.executors import BACKENDS, WorkerLost, WorkerPool
+from pdrl.experiments.grid_progress import GridProgress, run_progress
 from pdrl.experiments.results import write_results
 from pdrl.experiments.runs import flatten_config
 from pdrl.experiments.train import TrainConfig, TrainError, config_from_json, train
@@ -222,6 +223,53 @@ class SweepConfig:
         return tuple(sorted(extra.items()))
 
 
+def training_order(cells: Sequence[TrainSpec]) -> list[int]:
+    """The order cells are trained in: seed by seed (grid order within a seed), so a sweep stopped
+    part-way has whole seeds of the grid, each a complete table, rather than some variants with
+    every seed and others with none."""
+    return sorted(range(len(cells)), key=lambda i: (cells[i].seed, i))
+
+
+def cell_progress(spec: TrainSpec) -> int:
+    """Units of ``spec``'s budget (episodes, or decisions with a timesteps budget) trained so far
+    in ``spec.runs_dir``: the whole budget for a finished run, what the newest unfinished run has
+    logged otherwise."""
+    budget = spec.episodes if spec.episodes is not None else spec.timesteps
+    if budget is None:
+        return 0
+    done, unfinished = existing_runs(spec)
+    if done:
+        return budget
+    if unfinished:
+        return min(budget, run_progress(unfinished[-1], "episodes" if spec.episodes is not None else "timesteps"))
+    return 0
+
+
+def train_grid(cells: Sequence[TrainSpec], pool: WorkerPool, *, reuse: bool = True, progress: bool = True) -> list[str]:
+    """Train ``cells`` (seed by seed, :func:`training_order`) on ``pool``; their run directories
+    in grid order. The bar counts episodes (or decisions) across the grid, what an earlier sweep
+    trained included, and says the time left."""
+    order = training_order(cells)
+    budgets = [c.episodes if c.episodes is not None else c.timesteps for c in cells]
+    known = reuse and all(b is not None for b in budgets)
+    total = sum(b for b in budgets if b is not None)
+    unit = "ep" if cells and cells[0].episodes is not None else "step"
+    monitor = GridProgress(lambda: sum(cell_progress(c) for c in cells), total, unit=unit,
+                           desc=f"train {len(cells)} runs", enabled=progress and known)
+    try:
+        with monitor:
+            done = pool.map(train_cell, [(cells[i], reuse) for i in order], desc="train", bar=not known)
+    except WorkerLost as exc:
+        c = cells[order[exc.index]]
+        raise RuntimeError(f"a worker died {exc.deaths} times while training {c.variant}/{c.state} seed "
+                           f"{c.seed} [{exc}]; gave up. The finished cells are kept in {c.runs_dir}: "
+                           "run the same sweep again to train only the others") from exc
+    run_dirs = [""] * len(cells)
+    for i, d in zip(order, done, strict=True):
+        run_dirs[i] = d
+    return run_dirs
+
+
 def train_cell(task: tuple[TrainSpec, bool]) -> str:
     """Worker entry point: train one cell (or reuse / resume its run), return its run directory."""
     spec, reuse = task
@@ -247,13 +295,7 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, eval_cfg: EvalConfig | None
     own = pool is None
     pool = pool or WorkerPool(backend, workers, address, progress)
     try:
-        try:
-            run_dirs = pool.map(train_cell, [(c, cfg.reuse) for c in cells], desc="train")
-        except WorkerLost as exc:
-            c = cells[exc.index]
-            raise RuntimeError(f"a worker died {exc.deaths} times while training {c.variant}/{c.state} seed "
-                               f"{c.seed} [{exc}]; gave up. The finished cells are kept in {cfg.runs_dir}: "
-                               "run the same sweep again to train only the others") from exc
+        run_dirs = train_grid(cells, pool, reuse=cfg.reuse, progress=progress)
         df = evaluate_runs(run_dirs, out_dir, eval_cfg, pool=pool)
     finally:
         if own:

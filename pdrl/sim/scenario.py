@@ -10,6 +10,7 @@ Loaded scenarios are cached per process (resets reuse them).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -113,10 +114,18 @@ def _codes(table: pq.Table, file: Path) -> NDArray[np.int8]:
     return lut[idx] if len(lut) else np.zeros(len(idx), np.int8)
 
 
-@lru_cache(maxsize=16)
 def load_scenario(path: str | Path) -> Scenario:
-    """Read one scenario folder; clear ScenarioError naming the file and field when malformed."""
-    path = Path(path)
+    """Read one scenario folder; clear ScenarioError naming the file and field when malformed.
+
+    Cached per process by absolute path (a str and a Path of one folder share an entry): the env
+    and its intention provider read the same scenario at every reset, and a whole default split
+    (24 scenarios, about 10 MB each in memory) stays loaded."""
+    return _load_scenario(os.path.abspath(path))
+
+
+@lru_cache(maxsize=32)
+def _load_scenario(name: str) -> Scenario:
+    path = Path(name)
     mfile = path / scenario_format.MANIFEST_FILE
     manifest = scenario_format.read_manifest(path, MANIFEST_KEYS)
     if abs(float(manifest["step_length"]) - 0.04) > 1e-9:

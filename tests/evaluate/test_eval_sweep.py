@@ -95,3 +95,37 @@ def test_sweep_cli(capsys):
     assert "unknown StateMode 'oracle'" in capsys.readouterr().err
     assert sweep.main(["--address", "127.0.0.1:6379"]) == 2
     assert "--address needs --backend ray" in capsys.readouterr().err
+
+
+def test_grid_trains_seed_by_seed():
+    cells = SweepConfig(variants=("dqn", "double"), states=("base", "ground_truth"), seeds=(1, 2),
+                        timesteps=10).cells()
+    order = sweep.training_order(cells)
+    assert sorted(order) == list(range(len(cells)))
+    assert [cells[i].seed for i in order] == [1] * 4 + [2] * 4
+    assert [(cells[i].variant, cells[i].state) for i in order[:4]] == [
+        ("dqn", "base"), ("dqn", "ground_truth"), ("double", "base"), ("double", "ground_truth")]
+
+
+def test_cell_progress_reads_the_run_directories(tmp_path, scenario, trained_runs):
+    """A finished cell counts its whole budget, an unfinished one what its episodes.csv logged
+    (a half-written last line is not counted), a cell without a run nothing."""
+    import shutil
+
+    from pdrl.experiments.grid_progress import last_row
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    done = Path(shutil.copytree(trained_runs[0], runs / Path(trained_runs[0]).name))
+    cells = {(c.variant, c.state, c.seed): c for c in _config(tmp_path, scenario).cells()}
+    spec = cells[("dqn", "base", 1)]
+    assert sweep.cell_progress(spec) == TIMESTEPS
+    assert sweep.cell_progress(cells[("dqn", "ground_truth", 1)]) == 0
+
+    (done / "final_model.zip").unlink()  # now an unfinished run: its log says how far it got
+    lines = (done / "episodes.csv").read_text().splitlines()
+    assert len(lines) > 3
+    (done / "episodes.csv").write_text("\n".join(lines[:3]) + "\n" + lines[3][:5])
+    row = last_row(done / "episodes.csv")
+    assert row is not None and row == dict(zip(lines[0].split(","), lines[2].split(","), strict=True))
+    assert sweep.cell_progress(spec) == int(row["timesteps"]) < TIMESTEPS
