@@ -234,6 +234,18 @@ class _Convs:
         return np.ascontiguousarray(f.transpose(0, 3, 1, 2))
 
 
+def _numpy_blas() -> list:
+    """threadpoolctl controllers of the BLAS numpy itself links (the one in its wheel's
+    ``numpy.libs``), none when it cannot be told apart. Not every BLAS in the process: libsumo
+    ships two OpenBLAS builds, and setting their thread counts changes torch's OpenMP threads (a
+    predicted cell after any other cell in a sweep worker trained 5x slower, its learner on two
+    spinning threads)."""
+    root = Path(np.__file__).resolve().parent
+    dirs = (root, root.parent / f"{root.name}.libs")
+    return [c for c in ThreadpoolController().select(user_api="blas").lib_controllers
+            if any(Path(c.filepath).resolve().is_relative_to(d) for d in dirs)]
+
+
 class PredictedProvider:
     """IntentionProvider backed by an attention-CNN checkpoint (``pdrl predictor train``)."""
 
@@ -249,8 +261,8 @@ class PredictedProvider:
         self.model, self.bev, payload = load_checkpoint(self.checkpoint_path)
         net = InferenceCNN(self.model)
         self.convs = _Convs(net)
-        # the matrix products are small: one BLAS thread is fastest (and the budget is one core)
-        self._blas = ThreadpoolController().select(user_api="blas").lib_controllers
+        # The matrix products are small: one BLAS thread is fastest (and the budget is one core).
+        self._blas = _numpy_blas()
         self.head = _Head(net)
         self.epoch = payload.get("epoch")
         if threads is not None:

@@ -68,3 +68,28 @@ def test_missing_checkpoint(setup, tmp_path):
     with pytest.raises(FileNotFoundError, match="not found"):
         gym.make("pdrl/Highway-v0", scenario_dir=str(d), recordings=[1], state="predicted",
                  predictor_checkpoint=str(tmp_path / "none.pt"))  # fmt: skip
+
+
+def test_predicted_env_keeps_torch_single_threaded(setup):
+    """A predicted env made after libsumo is loaded (as in a sweep worker's second cell) leaves
+    torch's thread count alone: libsumo's OpenMP BLAS shares the OpenMP runtime with torch."""
+    import subprocess
+    import sys
+    import textwrap
+
+    d, ckpt = setup
+    code = textwrap.dedent(f"""
+        import gymnasium as gym, torch
+        import libsumo  # loads libsumo's OpenBLAS (OpenMP build)
+        import pdrl
+        torch.set_num_threads(1)
+        env = gym.make("pdrl/Highway-v0", scenario_dir={str(d)!r}, recordings=[1], state="predicted",
+                       predictor_checkpoint={str(ckpt)!r})
+        env.reset(seed=0)
+        for _ in range(5):
+            env.step(0)
+        print("threads", torch.get_num_threads())
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "threads 1" in out.stdout, out.stdout
