@@ -16,6 +16,7 @@ COMMANDS = {
     "evaluate": ("pdrl.experiments.evaluate", "batch evaluation on the test split"),
     "sweep": ("pdrl.experiments.sweep", "train and evaluate a grid of variants x state modes x seeds"),
     "results": ("pdrl.experiments.results", "rebuild the tables and figures from a per-episode file"),
+    "report": ("pdrl.experiments.report", "the results page of a sweep, beside the paper's Table II"),
     "demo": ("pdrl.experiments.demo", "the whole pipeline at a small budget (make demo)"),
 }
 

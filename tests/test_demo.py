@@ -19,9 +19,19 @@ def test_demo_ci_preset_runs_the_whole_pipeline(tmp_path):
     episodes = pd.read_csv(tmp_path / "results/ci/episodes.csv")
     # one variant in the three state modes, plus the rule-based policies, on the same 4 test episodes
     assert set(episodes["method"]) >= {"averaged/base", "averaged/ground_truth", "averaged/predicted", "idm"}
-    assert episodes.groupby("method").size().eq(4).all()
+    assert episodes.groupby(["method", "traffic"]).size().eq(4).all()
     table2 = pd.read_csv(tmp_path / "results/ci/table2.csv").set_index("variant")
     for state in ("base", "ground_truth", "predicted"):
-        mine = episodes[episodes["method"] == f"averaged/{state}"]
+        mine = episodes[(episodes["method"] == f"averaged/{state}") & (episodes["traffic"] == "replay")]
         assert table2.loc["averaged", state] == 100 * mine["collision"].mean()
     assert "Table II" in proc.stdout
+    # tested on reactive traffic too: the runs that can be (not ground truth), and the rule-based drivers
+    reactive = episodes[episodes["traffic"] == "reactive"]
+    assert set(reactive["method"]) == {"averaged/base", "averaged/predicted", "idm", "mobil",
+                                       "intention-mobil/predicted"}
+    assert (tmp_path / "results/ci/table2_reactive.md").exists()
+    # the results page: the paper's numbers beside ours, and the CSV behind it
+    page = (tmp_path / "results/ci/report/README.md").read_text()
+    assert "12.73 / 10.84 (17.4)" in page and "## Trained on replay, tested on reactive traffic" in page
+    cmp = pd.read_csv(tmp_path / "results/ci/report/comparison.csv").set_index("variant")
+    assert cmp.loc["averaged", "base"] == table2.loc["averaged", "base"]

@@ -45,6 +45,10 @@ class StateMode(StrEnum):
     def needs_checkpoint(self) -> bool:
         return self is StateMode.PREDICTED
 
+    def works_with(self, traffic: str) -> bool:
+        """Whether this state exists in ``traffic`` (the rule :func:`check_modes` enforces)."""
+        return not self.needs_replay or TrafficMode(traffic) is TrafficMode.REPLAY
+
 
 class EgoPlacement(StrEnum):
     """Where the ego comes from (docs/env.md, "Ego placement")."""
@@ -68,7 +72,7 @@ def check_modes(state: str, traffic: str, owner: str = "EnvConfig") -> None:
     for value, enum in ((state, StateMode), (traffic, TrafficMode)):
         if value not in tuple(enum):
             raise ValueError(f"{owner}: unknown {enum.__name__} {value!r}; known: {', '.join(enum)}")
-    if StateMode(state).needs_replay and TrafficMode(traffic) is not TrafficMode.REPLAY:
+    if not StateMode(state).works_with(traffic):
         raise ValueError(
             f"{owner}: state '{state}' needs traffic 'replay': the recorded lane-change labels "
             "describe the recorded trajectories, which reactive traffic does not follow; use traffic "

@@ -49,6 +49,12 @@ class DemoConfig:
     rule_based: tuple[str, ...] = ("idm", "mobil", "intention-mobil")
     """Rule-based drivers evaluated beside the agents: keep-lane IDM, MOBIL, and MOBIL reading the
     neighbours' ground-truth intentions (what the information buys a simple driver)."""
+    eval_traffics: tuple[str, ...] = ("replay", "reactive")
+    """Traffic modes every trained run is tested in: the replay it was trained on, and reactive
+    traffic (does it rely on recorded vehicles that never react to it? ground-truth runs are
+    tested in replay only)."""
+    report: str | None = None
+    """Where ``pdrl report`` writes the results page (README.md, CSVs, figures); None: OUT/report."""
     runs_dir: str = "runs/demo"
     """Where the predictor and the training runs go."""
     out: str = "results/demo"
@@ -73,6 +79,7 @@ PRESETS: dict[str, DemoConfig] = {
         eval_episodes=200,
         runs_dir="runs/reproduce",
         out="results/reproduce",
+        report="docs/results",
     ),
     "ci": DemoConfig(
         scenario="tiny",
@@ -142,6 +149,7 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
         "--workers", str(cfg.workers),
         "--set", "eval_every=0",
         "--rule-based", ",".join(cfg.rule_based),
+        "--eval-traffics", ",".join(cfg.eval_traffics),
     ]
     argv += ["--episodes", str(cfg.episodes)] if cfg.episodes is not None else ["--timesteps", str(cfg.timesteps)]
     if cfg.learning_starts is not None:
@@ -167,11 +175,15 @@ def run(cfg: DemoConfig) -> int:
         return rc
     print(f"agents and evaluation: {time.perf_counter() - t:.0f} s")
     out = Path(cfg.out)
+    from pdrl.experiments.report import write_report
+
+    page = write_report(out, cfg.report or out / "report")["README.md"]
     table = out / "table2.md"
     print(f"\n=== done in {(time.perf_counter() - t_all) / 60:.1f} min")
     if table.exists():
         print(table.read_text())
     print(f"results:     {out}/ (table2.md/csv, methods.md/csv, episodes.csv/parquet, *.png)")
+    print(f"report:      {page} (the paper's Table II beside ours, with intervals)")
     print(f"runs:        {cfg.runs_dir}/")
     if checkpoint is not None:
         print(f"predictor:   {checkpoint.parent}/ (report in its evaluation folder)")

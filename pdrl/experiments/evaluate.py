@@ -17,7 +17,7 @@ import logging
 import math
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +96,14 @@ class EvalConfig:
     """State (the neighbours' intentions: ``ground_truth`` or ``predicted``) of the rule-based policies
     that read intentions (``intention-mobil``); the others always run with state ``base``."""
     predictor_checkpoint: str | None = None
-    """The TTLC predictor of state ``predicted``."""
+    """The TTLC predictor of state ``predicted``; with state ``ground_truth``, the intentions those
+    rules read in traffic where recorded ones do not exist (reactive; without it they are not run
+    there)."""
+    traffics: tuple[str, ...] | None = None
+    """Traffic modes to test every run in (None: each run's own). Trained on replay and tested on
+    ``("replay", "reactive")``: does the agent rely on traffic that never reacts to it? A run whose
+    state needs recorded labels (``ground_truth``) is tested in replay only; the rule-based
+    policies run once per traffic mode."""
     progress: bool = True
     retries: int = MAX_RETRIES
     """How often a chunk of episodes whose worker process died runs again on a new worker."""
@@ -116,12 +123,17 @@ class EvalConfig:
         if readers and self.state == StateMode.BASE:
             raise ValueError(f"EvalConfig.state: rule-based policies {readers} read the neighbours' intentions, which "
                              "state 'base' does not have: pass state 'ground_truth' or 'predicted' (--state)")
+        if self.traffics is not None:
+            bad = [t for t in self.traffics if t not in TRAFFIC_MODES]
+            if not self.traffics or bad or len(set(self.traffics)) != len(self.traffics):
+                raise ValueError(f"EvalConfig.traffics: expected distinct traffic modes of {list(TRAFFIC_MODES)}, "
+                                 f"got {list(self.traffics)}")
         if StateMode(self.state).needs_checkpoint and not self.predictor_checkpoint:
             raise ValueError("EvalConfig.predictor_checkpoint: state 'predicted' needs the TTLC predictor's "
                              "checkpoint (--predictor-checkpoint PATH)")
-        if self.predictor_checkpoint is not None and not StateMode(self.state).needs_checkpoint:
+        if self.predictor_checkpoint is not None and self.state == StateMode.BASE:
             raise ValueError(f"EvalConfig.predictor_checkpoint = {self.predictor_checkpoint!r} is read with state "
-                             f"'predicted' only, and state is {self.state!r}")
+                             f"'predicted' (or 'ground_truth' in reactive traffic) only, and state is 'base'")
 
 
 # --- the episode list -------------------------------------------------------------------------
@@ -188,16 +200,22 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
             split_kwargs[key] = getattr(cfg, key)
     for d in run_dirs:
         run = read_run(d, model=cfg.model)
-        kwargs = dict(run.env_kwargs)
-        kwargs.update(split_kwargs)
-        methods.append(Method(
-            method=f"{run.variant}/{run.state}", kind="agent", variant=run.variant, state=run.state,
-            traffic=run.traffic, seed=run.seed, run=run.name, env_id=run.env_id,
-            env_kwargs=tuple(sorted(kwargs.items())), model_path=str(run.model_path),
-        ))
+        for traffic in cfg.traffics or (run.traffic,):
+            if not StateMode(run.state).works_with(traffic):
+                continue  # ground-truth labels exist in replay only
+            kwargs = dict(run.env_kwargs)
+            kwargs.update(split_kwargs)
+            kwargs["traffic"] = traffic
+            methods.append(Method(
+                method=f"{run.variant}/{run.state}", kind="agent", variant=run.variant, state=run.state,
+                traffic=traffic, seed=run.seed, run=run.name, env_id=run.env_id,
+                env_kwargs=tuple(sorted(kwargs.items())), model_path=str(run.model_path),
+            ))
     traffics: dict[str, Method | None] = {}
     for m in methods:
         traffics.setdefault(m.traffic, m)
+    for traffic in cfg.traffics or ():
+        traffics.setdefault(traffic, None)
     if not traffics:
         traffics = {str(dict(cfg.rule_env_kwargs).get("traffic", "replay")): None}
     for traffic, template in traffics.items():
@@ -210,13 +228,24 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
         kwargs.update(state=StateMode.BASE.value, traffic=traffic)
         for name in cfg.rule_based:
             if RULES[name].reads_intentions:
-                methods.append(_intention_rule(name, traffic, env_id, kwargs, cfg))
+                state = _rule_state(cfg, traffic)
+                if state is not None:
+                    methods.append(_intention_rule(name, traffic, env_id, kwargs, replace(cfg, state=state)))
                 continue
             methods.append(Method(
                 method=name, kind="rule", variant=name, state="base", traffic=traffic, seed=0, run="",
                 env_id=env_id, env_kwargs=tuple(sorted(kwargs.items())),
             ))
     return methods
+
+
+def _rule_state(cfg: EvalConfig, traffic: str) -> str | None:
+    """The intentions the intention-reading rules get in ``traffic``: ``cfg.state``, or the
+    predicted ones where it does not exist (None: not run there). A single traffic mode keeps
+    check_modes' error."""
+    if StateMode(cfg.state).works_with(traffic) or cfg.traffics is None:
+        return cfg.state
+    return StateMode.PREDICTED.value if cfg.predictor_checkpoint else None
 
 
 def _intention_rule(name: str, traffic: str, env_id: str, kwargs: Mapping[str, Any], cfg: EvalConfig) -> Method:
@@ -479,6 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=("best", "final"), default="best", help="which saved model of each run")
     p.add_argument("--traffic", choices=TRAFFIC_MODES, default="replay",
                    help="traffic for the rule-based policies when no run is given (default replay)")
+    p.add_argument("--traffics", default=None, metavar="LIST",
+                   help="test every run in each of these traffic modes, comma-separated, e.g. replay,reactive "
+                        "(default: each run's own); ground-truth runs are tested in replay only")
     p.add_argument("--ego-placement", choices=EGO_PLACEMENTS, default=None,
                    help="where the ego of the rule-based policies starts when no run is given: replace (a recorded "
                         "car) or insert (an extra vehicle in a free gap) (default: the env's)")
@@ -511,6 +543,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 [("scenario", args.scenario or "synthetic"), ("traffic", args.traffic)]
                 + ([("ego_placement", args.ego_placement)] if args.ego_placement else []))),
             state=args.state, predictor_checkpoint=args.predictor_checkpoint, progress=not args.no_progress,
+            traffics=tuple(t for t in args.traffics.split(",") if t) if args.traffics is not None else None,
         )
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")

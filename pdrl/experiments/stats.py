@@ -137,3 +137,30 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> In
 def _check_confidence(confidence: float) -> None:
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+
+
+def difference(a: Interval, b: Interval) -> Interval:
+    """``a - b`` of two independent estimates, its interval from theirs by the MOVER method
+    (Zou & Donner 2008): exact for the normal case, and it keeps the asymmetry of Wilson
+    intervals. NaN bounds when either has none (a single seed with no episode interval)."""
+    d = a.estimate - b.estimate
+    if any(math.isnan(x) for x in (a.low, a.high, b.low, b.high)):
+        return Interval(d, math.nan, math.nan, min(a.n, b.n))
+    low = d - math.hypot(a.estimate - a.low, b.high - b.estimate)
+    high = d + math.hypot(a.high - a.estimate, b.estimate - b.low)
+    return Interval(d, low, high, min(a.n, b.n))
+
+
+def mean_difference(pairs: Sequence[tuple[Interval, Interval]]) -> Interval:
+    """Mean over strata of ``a - b`` (e.g. over the DQN variants), its interval by MOVER for a sum
+    of independent differences."""
+    diffs = [difference(a, b) for a, b in pairs]
+    if not diffs:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    k = len(diffs)
+    d = math.fsum(x.estimate for x in diffs) / k
+    if any(math.isnan(x.low) or math.isnan(x.high) for x in diffs):
+        return Interval(d, math.nan, math.nan, k)
+    low = d - math.sqrt(math.fsum((x.estimate - x.low) ** 2 for x in diffs)) / k
+    high = d + math.sqrt(math.fsum((x.high - x.estimate) ** 2 for x in diffs)) / k
+    return Interval(d, low, high, k)

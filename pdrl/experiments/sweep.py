@@ -365,6 +365,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "predicted with reactive traffic and --predictor-checkpoint)")
     p.add_argument("--scenario", default=None,
                    help="scenario config name or TOML path, for training and evaluation (default synthetic)")
+    p.add_argument("--eval-traffics", type=_csv, default=None, metavar="LIST",
+                   help="test every run in each of these traffic modes, e.g. replay,reactive (default: --traffic); "
+                        "ground-truth runs are tested in replay only, intention-mobil reads predicted intentions "
+                        "where recorded ones do not exist (with --predictor-checkpoint)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
     p.add_argument("--address", default=None, help="Ray cluster address (default: a local Ray)")
     p.add_argument("--workers", type=int, default=None, help="parallel workers (default: one per CPU)")
@@ -383,9 +387,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         state = args.rule_state
         if state is None and any(RULES[rule_name(r)].reads_intentions for r in rules):
             state = StateMode.GROUND_TRUTH if args.traffic == TrafficMode.REPLAY else StateMode.PREDICTED
+        traffics = args.eval_traffics
+        other_traffic = traffics is not None and any(not StateMode(state or "base").works_with(t) for t in traffics)
+        reads = state == StateMode.PREDICTED or (state == StateMode.GROUND_TRUTH and other_traffic)
         eval_cfg = EvalConfig(episodes=args.eval_episodes, seed=args.eval_seed, scenario=args.scenario,
-                              rule_based=rules, state=state or StateMode.BASE,
-                              predictor_checkpoint=args.predictor_checkpoint if state == StateMode.PREDICTED else None)
+                              rule_based=rules, state=state or StateMode.BASE, traffics=traffics,
+                              predictor_checkpoint=args.predictor_checkpoint if reads else None)
         if args.address is not None and args.backend != "ray":
             raise ValueError("--address needs --backend ray")
         run_dirs, df, paths = run_sweep(cfg, args.out, eval_cfg, backend=args.backend, workers=args.workers,

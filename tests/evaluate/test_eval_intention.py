@@ -53,8 +53,12 @@ def test_state_is_validated(scenario, tmp_path, capsys):
                             rule_env_kwargs=(("traffic", "reactive"),))
     with pytest.raises(ValueError, match="state 'predicted' needs the TTLC predictor's checkpoint"):
         evaluate.EvalConfig(rule_based=("intention-mobil",), state="predicted")
-    with pytest.raises(ValueError, match="read with state 'predicted' only"):
-        evaluate.EvalConfig(state="ground_truth", predictor_checkpoint="p.pt")
+    with pytest.raises(ValueError, match=r"read with state 'predicted' \(or 'ground_truth' in reactive traffic\)"):
+        evaluate.EvalConfig(state="base", predictor_checkpoint="p.pt")
+    with pytest.raises(ValueError, match="EvalConfig.traffics: expected distinct traffic modes"):
+        evaluate.EvalConfig(traffics=("replay", "replay"))
+    with pytest.raises(ValueError, match="EvalConfig.traffics: expected distinct traffic modes"):
+        evaluate.EvalConfig(traffics=("blind",))
     # the CLI says so and exits 2; a missing checkpoint file too
     common = ["--out", str(tmp_path), "--scenario", str(scenario), "--recordings", "3", "--no-progress"]
     assert evaluate.main([*common, "--rule-based", "intention-mobil"]) == 2
@@ -74,3 +78,32 @@ def test_cli_runs_the_three_rules_with_ground_truth(scenario, tmp_path, capsys):
     df = pd.read_csv(tmp_path / "episodes.csv", keep_default_na=False)
     assert df.groupby("method").size().to_dict() == {"idm": 4, "intention-mobil/ground_truth": 4, "mobil": 4}
     assert "MOBIL + intentions / Ground-truth TTLC" in (tmp_path / "methods.md").read_text()
+
+
+def test_runs_tested_in_both_traffic_modes(scenario, checkpoint, trained_runs, process_pool, tmp_path):
+    """--traffics replay,reactive: every run in both, except ground truth (replay only); the rules
+    in both, intention-mobil with the recorded intentions in replay and the predicted ones in
+    reactive traffic. A run's replay rows are those of an evaluation in replay alone."""
+    cfg = eval_config(scenario, episodes=3, rule_based=("idm", "intention-mobil"), state="ground_truth",
+                      predictor_checkpoint=str(checkpoint), traffics=("replay", "reactive"))
+    methods = evaluate.methods_for(trained_runs, cfg)
+    got = sorted((m.method, m.traffic, m.seed) for m in methods)
+    assert got == sorted([
+        ("dqn/base", "replay", 1), ("dqn/base", "reactive", 1), ("dqn/base", "replay", 2), ("dqn/base", "reactive", 2),
+        ("dqn/ground_truth", "replay", 1), ("noisy/predicted", "replay", 1), ("noisy/predicted", "reactive", 1),
+        ("idm", "replay", 0), ("idm", "reactive", 0),
+        ("intention-mobil/ground_truth", "replay", 0), ("intention-mobil/predicted", "reactive", 0)])
+    assert all(dict(m.env_kwargs)["traffic"] == m.traffic for m in methods)
+    # without a checkpoint intention-mobil has no intentions in reactive traffic: it is not run there
+    no_ckpt = evaluate.methods_for(trained_runs, evaluate.EvalConfig(**{**vars(cfg), "predictor_checkpoint": None}))
+    assert ("intention-mobil/predicted", "reactive") not in {(m.method, m.traffic) for m in no_ckpt}
+
+    runs = trained_runs[:1]
+    both = evaluate.evaluate_runs(runs, tmp_path / "both", cfg, pool=process_pool)
+    alone = evaluate.evaluate_runs(runs, tmp_path / "alone", eval_config(scenario, episodes=3, rule_based=("idm",)),
+                                   pool=process_pool)
+    assert set(both["traffic"]) == {"replay", "reactive"}
+    pd.testing.assert_frame_equal(both[(both.traffic == "replay") & both.method.isin(["dqn/base", "idm"])]
+                                  .reset_index(drop=True), alone.reset_index(drop=True))
+    paths = write_results(both, tmp_path / "both", figures=False)
+    assert "table2_reactive_md" in paths

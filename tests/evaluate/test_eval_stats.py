@@ -67,3 +67,30 @@ def test_wilson_edges():
     assert math.isnan(wilson_interval(0, 0).estimate)
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(5, 3)
+
+
+def test_difference_of_two_intervals_is_mover():
+    from pdrl.experiments.stats import Interval, difference, mean_difference
+
+    a, b = Interval(10.0, 6.0, 14.0, 3), Interval(4.0, 1.0, 9.0, 3)
+    d = difference(a, b)
+    assert d.estimate == 6.0
+    assert math.isclose(d.low, 6.0 - math.hypot(4.0, 5.0)) and math.isclose(d.high, 6.0 + math.hypot(4.0, 3.0))
+    # symmetric normal intervals: MOVER is the usual sqrt of summed variances
+    n1, n2 = Interval(0.0, -2.0, 2.0, 3), Interval(0.0, -1.5, 1.5, 3)
+    assert math.isclose(difference(n1, n2).high, 2.5)
+    assert math.isnan(difference(a, Interval(1.0, math.nan, math.nan, 1)).low)
+    m = mean_difference([(a, b), (n1, n2)])
+    assert m.estimate == 3.0
+    assert math.isclose(m.high, 3.0 + math.sqrt(5.0**2 + 2.5**2) / 2)
+    assert math.isnan(mean_difference([]).estimate)
+
+
+def test_verdict_reads_the_interval():
+    from pdrl.experiments.report import verdict
+    from pdrl.experiments.stats import Interval
+
+    assert verdict(Interval(-3.0, -5.0, -1.0, 3)) == "lower"
+    assert verdict(Interval(3.0, 1.0, 5.0, 3)) == "higher"
+    assert verdict(Interval(0.5, -1.0, 2.0, 3)) == "no detectable difference"
+    assert verdict(Interval(0.5, math.nan, math.nan, 1)) == "no interval"

@@ -1,0 +1,361 @@
+"""``pdrl report RESULTS``: the published results page of a sweep, beside the paper's numbers.
+
+Reads what ``pdrl sweep`` / ``make reproduce`` wrote (``episodes.parquet``, ``sweep.json``) and
+writes ``README.md`` (Table II with intervals and the paper's numbers, the differences that answer
+the paper's question, the agents against the rule-based drivers, the reactive-traffic test), the
+CSV behind each table, and copies of the figures. Only derived numbers: no recording, no trajectory.
+
+Differences between two methods have MOVER intervals (:func:`pdrl.experiments.stats.difference`)
+from each method's own interval (t over training seeds; Wilson over episodes for one seed). A
+difference whose interval excludes 0 is called lower or higher; otherwise "no detectable
+difference" at that number of seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from highd2sumo.atomic import atomic_file
+from pdrl.agents import variant_label, variant_names
+from pdrl.envs.config import StateMode
+from pdrl.experiments.episodes import read_episodes
+from pdrl.experiments.stats import Interval, difference, mean_difference
+from pdrl.experiments.tables import method_label, method_metrics, run_metrics
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of the paper's Table II, as printed."""
+
+    base: float
+    ground_truth: float
+    ground_truth_pct: float
+    """The improvement the paper prints, %."""
+    predicted: float
+    predicted_pct: float
+
+
+PAPER_TABLE2: dict[str, PaperRow] = {
+    "dqn": PaperRow(12.73, 10.84, 17.43, 12.44, 2.33),
+    "double": PaperRow(13.11, 12.60, 4.04, 12.02, 9.06),
+    "averaged": PaperRow(12.33, 9.53, 29.3, 9.93, 19.46),
+    "duelling": PaperRow(13.82, 11.40, 21.22, 12.57, 9.94),
+    "noisy": PaperRow(11.55, 10.93, 5.6, 11.53, 0.17),
+}
+"""Table II of the paper ("collision number", the mean over 45 test runs of an unstated length;
+the improvements as printed: several do not follow from the printed collision numbers, e.g.
+Averaged DQN (12.33 - 9.53) / 12.33 = 22.7 %, printed 29.3 %)."""
+
+RULE_ROWS = ("idm", "mobil", "intention-mobil")
+
+
+def _interval(row: pd.Series | None, metric: str = "collisions_per_100") -> Interval:
+    if row is None:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    return Interval(float(row[metric]), float(row[f"{metric}_low"]), float(row[f"{metric}_high"]), int(row["seeds"]))
+
+
+def _f(x: float, digits: int = 2) -> str:
+    return "–" if x is None or math.isnan(x) else f"{x:.{digits}f}"
+
+
+def _ci(iv: Interval, digits: int = 2) -> str:
+    if math.isnan(iv.estimate):
+        return "–"
+    if math.isnan(iv.low) or math.isnan(iv.high):
+        return _f(iv.estimate, digits)
+    return f"{_f(iv.estimate, digits)} [{_f(iv.low, digits)}, {_f(iv.high, digits)}]"
+
+
+def _signed(iv: Interval) -> str:
+    if math.isnan(iv.estimate):
+        return "–"
+    s = f"{iv.estimate:+.2f}"
+    if not (math.isnan(iv.low) or math.isnan(iv.high)):
+        s += f" [{iv.low:+.2f}, {iv.high:+.2f}]"
+    return s
+
+
+def verdict(d: Interval, lower: str = "lower", higher: str = "higher") -> str:
+    """What the interval of a difference says: ``lower`` (it lies below 0), ``higher``, or none."""
+    if math.isnan(d.low) or math.isnan(d.high):
+        return "no interval"
+    if d.high < 0:
+        return lower
+    if d.low > 0:
+        return higher
+    return "no detectable difference"
+
+
+def _pct(base: float, x: float) -> float:
+    return 100.0 * (base - x) / base if base > 0 and not math.isnan(x) else math.nan
+
+
+class Cells:
+    """Per-method collision intervals of one evaluation, looked up by (variant, state, traffic)."""
+
+    def __init__(self, meth: pd.DataFrame) -> None:
+        self.meth = meth
+
+    def get(self, variant: str, state: str, traffic: str, kind: str = "agent") -> pd.Series | None:
+        m = self.meth
+        hit = m[(m["kind"] == kind) & (m["variant"] == variant) & (m["state"] == state) & (m["traffic"] == traffic)]
+        return hit.iloc[0] if len(hit) else None
+
+    def rule(self, name: str, traffic: str) -> pd.Series | None:
+        m = self.meth
+        hit = m[(m["kind"] == "rule") & (m["variant"] == name) & (m["traffic"] == traffic)]
+        if not len(hit):
+            return None
+        if name == "intention-mobil":  # the recorded intentions where they exist
+            gt = hit[hit["state"] == StateMode.GROUND_TRUTH]
+            return (gt if len(gt) else hit).iloc[0]
+        return hit.iloc[0]
+
+
+def comparison(meth: pd.DataFrame, traffic: str = "replay") -> pd.DataFrame:
+    """Table II with the differences: per variant, each state's collisions per 100 [95 %], the
+    difference to base [95 %] with its verdict, the improvement %, and the paper's row; a last row
+    with the mean over the variants."""
+    cells = Cells(meth)
+    rows = []
+    pairs: dict[str, list[tuple[Interval, Interval]]] = {s: [] for s in ("ground_truth", "predicted")}
+    for v in variant_names():
+        base = _interval(cells.get(v, "base", traffic))
+        row: dict[str, object] = {"variant": v, "label": variant_label(v), "base": base.estimate,
+                                  "base_low": base.low, "base_high": base.high, "seeds": base.n}
+        for s in ("ground_truth", "predicted"):
+            x = _interval(cells.get(v, s, traffic))
+            d = difference(x, base)
+            if not math.isnan(x.estimate) and not math.isnan(base.estimate):
+                pairs[s].append((x, base))
+            row.update({s: x.estimate, f"{s}_low": x.low, f"{s}_high": x.high,
+                        f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
+                        f"{s}_verdict": verdict(d) if not math.isnan(d.estimate) else "–",
+                        f"{s}_improvement_pct": _pct(base.estimate, x.estimate)})
+        p = PAPER_TABLE2.get(v)
+        if p is not None:
+            row.update(paper_base=p.base, paper_ground_truth=p.ground_truth, paper_ground_truth_pct=p.ground_truth_pct,
+                       paper_predicted=p.predicted, paper_predicted_pct=p.predicted_pct)
+        rows.append(row)
+    mean: dict[str, object] = {"variant": "mean", "label": "Mean over variants"}
+    means = {c: pd.DataFrame(rows)[c].mean() for c in ("base", "ground_truth", "predicted")}
+    mean.update(means)
+    for s in ("ground_truth", "predicted"):
+        d = mean_difference(pairs[s])
+        mean.update({f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
+                     f"{s}_verdict": verdict(d) if pairs[s] else "–",
+                     f"{s}_improvement_pct": pd.DataFrame(rows)[f"{s}_improvement_pct"].mean()})
+        mean[f"paper_{s}_pct"] = sum(getattr(p, f"{s}_pct") for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
+    mean["paper_base"] = sum(p.base for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
+    for s in ("ground_truth", "predicted"):
+        mean[f"paper_{s}"] = sum(getattr(p, s) for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
+    rows.append(mean)
+    return pd.DataFrame(rows)
+
+
+def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobil") -> pd.DataFrame:
+    """Every agent cell's collisions minus the rule-based driver's, with interval and verdict."""
+    cells = Cells(meth)
+    r = _interval(cells.rule(rule, traffic))
+    rows = []
+    for _, m in meth[(meth["kind"] == "agent") & (meth["traffic"] == traffic)].iterrows():
+        a = _interval(m)
+        d = difference(a, r)
+        rows.append({"method": method_label(m), "variant": m["variant"], "state": m["state"], "collisions_per_100": a.estimate,
+                     "minus_rule": d.estimate, "minus_rule_low": d.low, "minus_rule_high": d.high,
+                     "verdict": verdict(d, "fewer", "more")})
+    return pd.DataFrame(rows)
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def training_commits(results: Path) -> list[str]:
+    """The commits the sweep's runs were trained at (their run_info.json), short form."""
+    if not (results / "sweep.json").exists():
+        return []
+    commits = set()
+    for d in json.loads((results / "sweep.json").read_text()).get("runs", []):
+        try:
+            c = json.loads((Path(d) / "run_info.json").read_text()).get("git_commit")
+        except (OSError, json.JSONDecodeError):
+            continue
+        if c:
+            commits.add(str(c)[:7])
+    return sorted(commits)
+
+
+def _grid_text(results: Path, df: pd.DataFrame) -> str:
+    meta: dict = {}
+    if (results / "sweep.json").exists():
+        meta = json.loads((results / "sweep.json").read_text()).get("sweep", {})
+    agents = df[df["kind"] == "agent"]
+    seeds = sorted({int(s) for s in agents["seed"]}) if len(agents) else []
+    budget = (f"{meta['episodes']} training episodes" if meta.get("episodes") else
+              f"{meta['timesteps']} training decisions" if meta.get("timesteps") else "the trainer's default budget")
+    n_eps = int(df["episode"].nunique())
+    return (f"{len(set(agents['variant']))} variants x {len(set(agents['state']))} state modes x "
+            f"{len(seeds)} training seeds ({', '.join(map(str, seeds))}), {budget} each on "
+            f"{meta.get('traffic', 'replay')} traffic; every method tested on the same {n_eps} test episodes "
+            f"(scenario '{meta.get('scenario') or 'synthetic'}', test split).")
+
+
+def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.DataFrame]]:
+    runs = run_metrics(df)
+    meth = method_metrics(runs)
+    cells = Cells(meth)
+    cmp_replay = comparison(meth, "replay")
+    tables = {"comparison": cmp_replay}
+    traffics = sorted(set(df["traffic"]), key=lambda t: (t != "replay", t))
+    L: list[str] = [
+        "# Results: the paper's experiment on the synthetic default",
+        "",
+        f"Written by `pdrl report {results}` at commit {_git_commit()}; the runs were trained at "
+        f"{', '.join(training_commits(results)) or 'an unrecorded commit'}. {_grid_text(results, df)}",
+        "Collisions per 100 test episodes; [95 % interval]: t over training seeds (Wilson over episodes for "
+        "a rule-based driver, which has no seed). Differences: MOVER intervals from the two methods' "
+        "intervals; *lower* / *higher* when the interval excludes 0. The paper's \"collision number\" is a "
+        "mean over 45 test runs of unstated length: compare its improvements, not its absolute numbers.",
+        "",
+        "## Table II (replay traffic)",
+        "",
+        "| Variant | Base | Ground-truth TTLC | GT - base | Impr. % | Predicted TTLC | Pred. - base | Impr. % "
+        "| Paper: base / GT (impr. %) / pred. (impr. %) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in cmp_replay.iterrows():
+        if r["variant"] == "mean":
+            L.append(f"| **{r['label']}** | {_f(r['base'])} | {_f(r['ground_truth'])} | "
+                     f"{_signed(Interval(r['ground_truth_minus_base'], r['ground_truth_minus_base_low'], r['ground_truth_minus_base_high'], 0))} "
+                     f"({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | {_f(r['predicted'])} | "
+                     f"{_signed(Interval(r['predicted_minus_base'], r['predicted_minus_base_low'], r['predicted_minus_base_high'], 0))} "
+                     f"({r['predicted_verdict']}) | {_f(r['predicted_improvement_pct'], 1)} | "
+                     f"{_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
+                     f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)}) |")
+            continue
+        iv = {s: Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0) for s in ("base", "ground_truth", "predicted")}
+        dd = {s: Interval(r[f"{s}_minus_base"], r[f"{s}_minus_base_low"], r[f"{s}_minus_base_high"], 0)
+              for s in ("ground_truth", "predicted")}
+        paper = (f"{_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
+                 f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)})") if "paper_base" in r else "–"
+        L.append(f"| {r['label']} | {_ci(iv['base'])} | {_ci(iv['ground_truth'])} | {_signed(dd['ground_truth'])} "
+                 f"({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | {_ci(iv['predicted'])} | "
+                 f"{_signed(dd['predicted'])} ({r['predicted_verdict']}) | {_f(r['predicted_improvement_pct'], 1)} | {paper} |")
+    L += ["", "## Rule-based drivers on the same episodes", "",
+          "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
+          "|---|---|---|---|---|---|---|"]
+    for traffic in traffics:
+        for name in RULE_ROWS:
+            for _, m in meth[(meth["kind"] == "rule") & (meth["variant"] == name) & (meth["traffic"] == traffic)].iterrows():
+                L.append(f"| {method_label(m)} | {traffic} | {_ci(_interval(m))} | {_ci(_interval(m, 'ego_fault_per_100'))} | "
+                         f"{_ci(_interval(m, 'other_fault_per_100'))} | {_f(m['mean_speed_mps'])} | {_f(m['return_mean'], 3)} |")
+    vs = against_rules(meth, "replay", "mobil")
+    tables["agents_vs_mobil"] = vs
+    if len(vs):
+        counts = vs["verdict"].value_counts()
+        L += ["", "## Agents against MOBIL (replay traffic)", "",
+              f"Of {len(vs)} agent cells: {int(counts.get('fewer', 0))} collide less than MOBIL, "
+              f"{int(counts.get('more', 0))} more, {int(counts.get('no detectable difference', 0) + counts.get('no interval', 0))} "
+              "not distinguishable (95 %).", "",
+              "| Agent | Collisions /100 | minus MOBIL | Verdict |", "|---|---|---|---|"]
+        for _, r in vs.iterrows():
+            L.append(f"| {r['method']} | {_f(r['collisions_per_100'])} | "
+                     f"{_signed(Interval(r['minus_rule'], r['minus_rule_low'], r['minus_rule_high'], 0))} | {r['verdict']} |")
+    if "reactive" in traffics:
+        L += ["", "## Trained on replay, tested on reactive traffic", "",
+              "Ground-truth TTLC exists in replay only (the recorded labels describe recorded trajectories), so "
+              "its agents are not in this table; intention-MOBIL reads the predicted intentions here.", "",
+              "| Variant | Base, replay | Base, reactive | reactive - replay | Predicted, replay | Predicted, reactive | reactive - replay |",
+              "|---|---|---|---|---|---|---|"]
+        rows = []
+        for v in variant_names():
+            line = [variant_label(v)]
+            row: dict[str, object] = {"variant": v}
+            for s in ("base", "predicted"):
+                a, b = _interval(cells.get(v, s, "replay")), _interval(cells.get(v, s, "reactive"))
+                d = difference(b, a)
+                line += [_ci(a), _ci(b), f"{_signed(d)} ({verdict(d)})" if not math.isnan(d.estimate) else "–"]
+                row.update({f"{s}_replay": a.estimate, f"{s}_reactive": b.estimate, f"{s}_reactive_low": b.low,
+                            f"{s}_reactive_high": b.high, f"{s}_reactive_minus_replay": d.estimate,
+                            f"{s}_reactive_minus_replay_low": d.low, f"{s}_reactive_minus_replay_high": d.high})
+            rows.append(row)
+            L.append("| " + " | ".join(line) + " |")
+        tables["reactive"] = pd.DataFrame(rows)
+        vs_r = against_rules(meth, "reactive", "mobil")
+        if len(vs_r):
+            c = vs_r["verdict"].value_counts()
+            L += ["", f"Against MOBIL on reactive traffic: of {len(vs_r)} agent cells {int(c.get('fewer', 0))} collide less, "
+                      f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
+            tables["agents_vs_mobil_reactive"] = vs_r
+    L += ["", "## Figures", ""]
+    for png in sorted(results.glob("*.png")):
+        L.append(f"![{png.stem}]({png.name})")
+    L += ["", "Every method's metrics: [methods.md](methods.md); per run: runs.csv; the tables above as CSV "
+          "(comparison.csv, agents_vs_mobil*.csv, reactive.csv).", ""]
+    tables["methods"] = meth
+    tables["runs"] = runs
+    return "\n".join(L), tables
+
+
+def write_report(results: str | Path, out: str | Path) -> dict[str, Path]:
+    """Write the results page of ``results`` (a ``pdrl sweep`` output folder) to ``out``."""
+    results, out = Path(results), Path(out)
+    src = next((results / n for n in ("episodes.parquet", "episodes.csv") if (results / n).exists()), None)
+    if src is None:
+        raise FileNotFoundError(f"{results} has no episodes.parquet or episodes.csv: run `pdrl sweep` "
+                                "(or `make reproduce`) first")
+    df = read_episodes(src)
+    text, tables = report_markdown(df, results)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    for name, t in tables.items():
+        with atomic_file(out / f"{name}.csv") as fh:
+            t.to_csv(fh, index=False, float_format="%.6g", lineterminator="\n")
+        paths[name] = out / f"{name}.csv"
+    for name in ("methods.md", "table2.md", "table2_reactive.md", *(p.name for p in results.glob("*.png"))):
+        if (results / name).exists() and (results / name).resolve() != (out / name).resolve():
+            with atomic_file(out / name, mode="wb") as fh:
+                with open(results / name, "rb") as src_fh:
+                    shutil.copyfileobj(src_fh, fh)
+            paths[name] = out / name
+    with atomic_file(out / "README.md") as fh:
+        fh.write(text)
+    paths["README.md"] = out / "README.md"
+    return paths
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="pdrl report", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", help="a `pdrl sweep` output folder (holds episodes.parquet)")
+    p.add_argument("--out", default=None, help="where the page goes (default RESULTS/report)")
+    args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        paths = write_report(args.results, args.out or Path(args.results) / "report")
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        print(f"pdrl report: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {paths['README.md']} and {len(paths) - 1} more files")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
