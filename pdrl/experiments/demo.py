@@ -195,11 +195,24 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PRESETS), default="demo", help="budget preset (default demo)")
     parser.add_argument("--workers", type=int, default=None, help="override the preset's worker processes")
+    parser.add_argument("--seeds", default=None, metavar="LIST",
+                        help="override the preset's training seeds, comma-separated: e.g. `--preset reproduce "
+                             "--seeds 1` evaluates the first seed of a grid still training (its finished runs are "
+                             "kept; it writes to OUT-s1 and, for reproduce, to REPORT-s1)")
     parser.add_argument("--show", action="store_true", help="print the resolved preset and exit")
     args = parser.parse_args(argv)
     cfg = PRESETS[args.preset]
     if args.workers is not None:
         cfg = replace(cfg, workers=args.workers)
+    if args.seeds is not None:
+        try:
+            seeds = tuple(int(t) for t in args.seeds.split(",") if t.strip())
+        except ValueError:
+            parser.error(f"--seeds expects comma-separated integers, got {args.seeds!r}")
+        if seeds != cfg.seeds:
+            tag = "-s" + "-".join(map(str, seeds))
+            cfg = replace(cfg, seeds=seeds, out=cfg.out + tag,
+                          report=None if cfg.report is None else cfg.report + tag)
     if args.show:
         print(json.dumps(asdict(cfg), indent=2))
         return 0

@@ -1,0 +1,93 @@
+"""`pdrl report`: Table II beside the paper, the differences and their verdicts, from a per-episode
+table built by hand (so every number can be checked by arithmetic)."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+from pdrl.experiments import report
+from pdrl.experiments.episodes import episodes_frame, write_episodes
+from pdrl.experiments.stats import t_interval, wilson_interval
+
+N = 100  # test episodes per run
+# collisions out of N per (variant, state) and seed 1, 2, 3
+AGENTS = {
+    ("dqn", "base"): (20, 22, 18), ("dqn", "ground_truth"): (5, 6, 4), ("dqn", "predicted"): (19, 24, 17),
+    ("averaged", "base"): (10, 12, 14), ("averaged", "ground_truth"): (11, 9, 13),
+    ("averaged", "predicted"): (30, 31, 32),
+}
+RULES = {"idm": 3, "mobil": 1, "intention-mobil": 1}
+
+
+def _row(method, kind, variant, state, traffic, seed, episode, collided):
+    return dict(method=method, kind=kind, variant=variant, state=state, traffic=traffic, seed=seed,
+                run=f"{method}-s{seed}" if kind == "agent" else "", episode=episode, scenario="09-d1", recording=9,
+                ego_id=episode, episode_seed=episode, result="collision" if collided else "success",
+                collision=collided, fault="ego" if collided else "", cause="rear_end" if collided else "",
+                distance_m=400.0, duration_s=13.0, mean_speed_mps=400 / 13, lane_changes=1, **{"return": 1.0},
+                decisions=32)
+
+
+def episodes(traffics=("replay",)) -> pd.DataFrame:
+    rows = []
+    for traffic in traffics:
+        for (v, s), counts in AGENTS.items():
+            if s == "ground_truth" and traffic != "replay":
+                continue
+            for seed, k in zip((1, 2, 3), counts, strict=True):
+                rows += [_row(f"{v}/{s}", "agent", v, s, traffic, seed, e, e < k) for e in range(N)]
+        for name, k in RULES.items():
+            state = "ground_truth" if name == "intention-mobil" else "base"
+            method = f"{name}/{state}" if name == "intention-mobil" else name
+            rows += [_row(method, "rule", name, state, traffic, 0, e, e < k) for e in range(N)]
+    return episodes_frame(rows)
+
+
+def test_comparison_numbers_follow_from_the_episodes():
+    meth = report.method_metrics(report.run_metrics(episodes()))
+    cmp = report.comparison(meth).set_index("variant")
+    base = t_interval([20, 22, 18])
+    assert cmp.loc["dqn", "base"] == pytest.approx(20.0)
+    assert (cmp.loc["dqn", "base_low"], cmp.loc["dqn", "base_high"]) == pytest.approx((base.low, base.high))
+    gt = t_interval([5, 6, 4])
+    d = report.difference(gt, base)
+    assert cmp.loc["dqn", "ground_truth_minus_base"] == pytest.approx(-15.0)
+    assert cmp.loc["dqn", "ground_truth_minus_base_high"] == pytest.approx(d.high) and d.high < 0
+    assert cmp.loc["dqn", "ground_truth_verdict"] == "lower"
+    assert cmp.loc["dqn", "ground_truth_improvement_pct"] == pytest.approx(75.0)
+    assert cmp.loc["dqn", "predicted_verdict"] == "no detectable difference"
+    assert cmp.loc["averaged", "predicted_verdict"] == "higher"
+    assert cmp.loc["dqn", "paper_base"] == 12.73 and cmp.loc["averaged", "paper_ground_truth_pct"] == 29.3
+    # a variant with no run has no numbers and no verdict; the mean runs over the variants that have them
+    assert math.isnan(cmp.loc["noisy", "base"]) and cmp.loc["noisy", "ground_truth_verdict"] == "–"
+    assert cmp.loc["mean", "ground_truth_minus_base"] == pytest.approx((-15.0 + -1.0) / 2)
+    assert cmp.loc["mean", "paper_ground_truth_pct"] == pytest.approx(15.518)
+
+
+def test_agents_against_mobil_use_its_wilson_interval():
+    meth = report.method_metrics(report.run_metrics(episodes()))
+    vs = report.against_rules(meth).set_index("method")
+    mobil = wilson_interval(1, N)
+    dqn_base = t_interval([20, 22, 18])
+    d = report.difference(dqn_base, report.Interval(100 * mobil.estimate, 100 * mobil.low, 100 * mobil.high, N))
+    assert vs.loc["DQN / Base", "minus_rule"] == pytest.approx(19.0)
+    assert vs.loc["DQN / Base", "minus_rule_low"] == pytest.approx(d.low)
+    assert vs.loc["DQN / Base", "verdict"] == "more"
+
+
+def test_the_page_and_its_files(tmp_path):
+    df = episodes(("replay", "reactive"))
+    write_episodes(df, tmp_path)
+    paths = report.write_report(tmp_path, tmp_path / "page")
+    page = paths["README.md"].read_text()
+    assert "| DQN | 20.00 [" in page and "-15.00 [" in page and "(lower)" in page
+    assert "12.73 / 10.84 (17.4) / 12.44 (2.3)" in page
+    assert "## Trained on replay, tested on reactive traffic" in page
+    assert "Of 6 agent cells: 0 collide less than MOBIL" in page
+    for name in ("comparison.csv", "agents_vs_mobil.csv", "reactive.csv", "methods.csv", "runs.csv"):
+        assert (tmp_path / "page" / name).exists()
+    assert not list((tmp_path / "page").glob(".*.tmp"))
+    assert report.main([str(tmp_path / "missing")]) == 2
