@@ -122,19 +122,19 @@ class Cells:
         return hit.iloc[0]
 
 
-def comparison(meth: pd.DataFrame, traffic: str = "replay") -> pd.DataFrame:
-    """Table II with the differences: per variant, each state's collisions per 100 [95 %], the
-    difference to base [95 %] with its verdict, the improvement %, and the paper's row; a last row
-    with the mean over the variants."""
+def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100") -> pd.DataFrame:
+    """Table II with the differences: per variant, each state's ``metric`` (collisions per 100, or
+    e.g. ``ego_fault_per_100``) [95 %], the difference to base [95 %] with its verdict, the
+    improvement %, and the paper's row; a last row with the mean over the variants."""
     cells = Cells(meth)
     rows = []
     pairs: dict[str, list[tuple[Interval, Interval]]] = {s: [] for s in ("ground_truth", "predicted")}
     for v in variant_names():
-        base = _interval(cells.get(v, "base", traffic))
+        base = _interval(cells.get(v, "base", traffic), metric)
         row: dict[str, object] = {"variant": v, "label": variant_label(v), "base": base.estimate,
                                   "base_low": base.low, "base_high": base.high, "seeds": base.n}
         for s in ("ground_truth", "predicted"):
-            x = _interval(cells.get(v, s, traffic))
+            x = _interval(cells.get(v, s, traffic), metric)
             d = difference(x, base)
             if not math.isnan(x.estimate) and not math.isnan(base.estimate):
                 pairs[s].append((x, base))
@@ -216,6 +216,30 @@ def _grid_text(results: Path, df: pd.DataFrame) -> str:
             f"(scenario '{meta.get('scenario') or 'synthetic'}', test split).")
 
 
+def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
+    head = ("| Variant | Base | Ground-truth TTLC | GT - base | Impr. % | Predicted TTLC | Pred. - base | Impr. % |"
+            + (" Paper: base / GT (impr. %) / pred. (impr. %) |" if paper else ""))
+    L = [head, "|" + "---|" * (9 if paper else 8)]
+    for _, r in cmp.iterrows():
+        dd = {s: Interval(r[f"{s}_minus_base"], r[f"{s}_minus_base_low"], r[f"{s}_minus_base_high"], 0)
+              for s in ("ground_truth", "predicted")}
+        mean = r["variant"] == "mean"
+        if mean:
+            cell = {s: _f(r[s]) for s in ("base", "ground_truth", "predicted")}
+        else:
+            cell = {s: _ci(Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0)) for s in ("base", "ground_truth", "predicted")}
+        line = (f"| {'**' + r['label'] + '**' if mean else r['label']} | {cell['base']} | {cell['ground_truth']} | "
+                f"{_signed(dd['ground_truth'])} ({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | "
+                f"{cell['predicted']} | {_signed(dd['predicted'])} ({r['predicted_verdict']}) | "
+                f"{_f(r['predicted_improvement_pct'], 1)} |")
+        if paper:
+            line += (f" {_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
+                     f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)}) |"
+                     if not pd.isna(r.get("paper_base", math.nan)) else " – |")
+        L.append(line)
+    return L
+
+
 def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.DataFrame]]:
     runs = run_metrics(df)
     meth = method_metrics(runs)
@@ -235,28 +259,15 @@ def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.
         "",
         "## Table II (replay traffic)",
         "",
-        "| Variant | Base | Ground-truth TTLC | GT - base | Impr. % | Predicted TTLC | Pred. - base | Impr. % "
-        "| Paper: base / GT (impr. %) / pred. (impr. %) |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for _, r in cmp_replay.iterrows():
-        if r["variant"] == "mean":
-            L.append(f"| **{r['label']}** | {_f(r['base'])} | {_f(r['ground_truth'])} | "
-                     f"{_signed(Interval(r['ground_truth_minus_base'], r['ground_truth_minus_base_low'], r['ground_truth_minus_base_high'], 0))} "
-                     f"({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | {_f(r['predicted'])} | "
-                     f"{_signed(Interval(r['predicted_minus_base'], r['predicted_minus_base_low'], r['predicted_minus_base_high'], 0))} "
-                     f"({r['predicted_verdict']}) | {_f(r['predicted_improvement_pct'], 1)} | "
-                     f"{_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
-                     f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)}) |")
-            continue
-        iv = {s: Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0) for s in ("base", "ground_truth", "predicted")}
-        dd = {s: Interval(r[f"{s}_minus_base"], r[f"{s}_minus_base_low"], r[f"{s}_minus_base_high"], 0)
-              for s in ("ground_truth", "predicted")}
-        paper = (f"{_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
-                 f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)})") if "paper_base" in r else "–"
-        L.append(f"| {r['label']} | {_ci(iv['base'])} | {_ci(iv['ground_truth'])} | {_signed(dd['ground_truth'])} "
-                 f"({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | {_ci(iv['predicted'])} | "
-                 f"{_signed(dd['predicted'])} ({r['predicted_verdict']}) | {_f(r['predicted_improvement_pct'], 1)} | {paper} |")
+    L += _comparison_lines(cmp_replay, paper=True)
+    ego = comparison(meth, "replay", "ego_fault_per_100")
+    tables["comparison_ego_fault"] = ego
+    L += ["", "### The collisions the ego caused (ego at fault, per 100)", "",
+          "What the intentions could prevent: a lane change into a car that was about to move, or a car "
+          "cutting in that the ego could have left room for. Rear-ends by blind replayed followers are "
+          "the others' fault and no intention predicts them.", ""]
+    L += _comparison_lines(ego, paper=False)
     L += ["", "## Rule-based drivers on the same episodes", "",
           "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
           "|---|---|---|---|---|---|---|"]
