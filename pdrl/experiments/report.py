@@ -16,10 +16,9 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -29,7 +28,9 @@ from pdrl.agents import variant_label, variant_names
 from pdrl.envs.config import StateMode
 from pdrl.experiments.episodes import read_episodes
 from pdrl.experiments.stats import Interval, difference, mean_difference
-from pdrl.experiments.tables import method_label, method_metrics, run_metrics
+from pdrl.experiments.tables import _fmt as _f
+from pdrl.experiments.tables import _fmt_ci, method_label, method_metrics, run_metrics
+from pdrl.experiments.train import git_commit
 
 
 @dataclass(frozen=True)
@@ -64,16 +65,8 @@ def _interval(row: pd.Series | None, metric: str = "collisions_per_100") -> Inte
     return Interval(float(row[metric]), float(row[f"{metric}_low"]), float(row[f"{metric}_high"]), int(row["seeds"]))
 
 
-def _f(x: float, digits: int = 2) -> str:
-    return "–" if x is None or math.isnan(x) else f"{x:.{digits}f}"
-
-
-def _ci(iv: Interval, digits: int = 2) -> str:
-    if math.isnan(iv.estimate):
-        return "–"
-    if math.isnan(iv.low) or math.isnan(iv.high):
-        return _f(iv.estimate, digits)
-    return f"{_f(iv.estimate, digits)} [{_f(iv.low, digits)}, {_f(iv.high, digits)}]"
+def _ci(iv: Interval) -> str:
+    return _fmt_ci(iv.estimate, iv.low, iv.high)
 
 
 def _signed(iv: Interval) -> str:
@@ -147,18 +140,15 @@ def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "colli
             row.update(paper_base=p.base, paper_ground_truth=p.ground_truth, paper_ground_truth_pct=p.ground_truth_pct,
                        paper_predicted=p.predicted, paper_predicted_pct=p.predicted_pct)
         rows.append(row)
-    mean: dict[str, object] = {"variant": "mean", "label": "Mean over variants"}
-    means = {c: pd.DataFrame(rows)[c].mean() for c in ("base", "ground_truth", "predicted")}
-    mean.update(means)
+    per, paper = pd.DataFrame(rows), pd.DataFrame([asdict(p) for p in PAPER_TABLE2.values()]).mean()
+    mean: dict[str, object] = {"variant": "mean", "label": "Mean over variants",
+                               **{c: per[c].mean() for c in ("base", "ground_truth", "predicted")},
+                               **{f"paper_{k}": v for k, v in paper.items()}}
     for s in ("ground_truth", "predicted"):
         d = mean_difference(pairs[s])
         mean.update({f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
                      f"{s}_verdict": verdict(d) if pairs[s] else "–",
-                     f"{s}_improvement_pct": pd.DataFrame(rows)[f"{s}_improvement_pct"].mean()})
-        mean[f"paper_{s}_pct"] = sum(getattr(p, f"{s}_pct") for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
-    mean["paper_base"] = sum(p.base for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
-    for s in ("ground_truth", "predicted"):
-        mean[f"paper_{s}"] = sum(getattr(p, s) for p in PAPER_TABLE2.values()) / len(PAPER_TABLE2)
+                     f"{s}_improvement_pct": per[f"{s}_improvement_pct"].mean()})
     rows.append(mean)
     return pd.DataFrame(rows)
 
@@ -175,15 +165,6 @@ def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobi
                      "minus_rule": d.estimate, "minus_rule_low": d.low, "minus_rule_high": d.high,
                      "verdict": verdict(d, "fewer", "more")})
     return pd.DataFrame(rows)
-
-
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def training_commits(results: Path) -> list[str]:
@@ -250,7 +231,7 @@ def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.
     L: list[str] = [
         "# Results: the paper's experiment on the synthetic default",
         "",
-        f"Written by `pdrl report {results}` at commit {_git_commit()}; the runs were trained at "
+        f"Written by `pdrl report {results}` at commit {(git_commit() or 'unknown')[:7]}; the runs were trained at "
         f"{', '.join(training_commits(results)) or 'an unrecorded commit'}. {_grid_text(results, df)}",
         "Collisions per 100 test episodes; [95 % interval]: t over training seeds (Wilson over episodes for "
         "a rule-based driver, which has no seed). Differences: MOVER intervals from the two methods' "

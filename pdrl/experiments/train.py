@@ -438,6 +438,16 @@ def _version(dist: str) -> str | None:
         return None
 
 
+def git_commit() -> str | None:
+    """The commit of the checkout this code runs from (None outside a git checkout)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
 def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
     import torch
 
@@ -453,12 +463,7 @@ def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
         "versions": {d: _version(d) for d in dists},
     }
     info["versions"]["torch"] = torch.__version__
-    try:
-        info["git_commit"] = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, cwd=Path(__file__).parent
-        ).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        info["git_commit"] = None
+    info["git_commit"] = git_commit()
     try:
         import pdrl
 
