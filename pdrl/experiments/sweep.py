@@ -54,6 +54,11 @@ class TrainSpec:
     extra: tuple[tuple[str, Any], ...] = ()
     """Further config fields for the trainer (sorted (name, value) pairs)."""
 
+    @property
+    def budget(self) -> int | None:
+        """The training budget: episodes if given, else decisions (timesteps); None: the trainer's default."""
+        return self.episodes if self.episodes is not None else self.timesteps
+
 
 def train_spec(spec: TrainSpec, reuse: bool = True) -> str:
     """Train one cell in this process and return its run directory.
@@ -234,7 +239,7 @@ def cell_progress(spec: TrainSpec) -> int:
     """Units of ``spec``'s budget (episodes, or decisions with a timesteps budget) trained so far
     in ``spec.runs_dir``: the whole budget for a finished run, what the newest unfinished run has
     logged otherwise."""
-    budget = spec.episodes if spec.episodes is not None else spec.timesteps
+    budget = spec.budget
     if budget is None:
         return 0
     done, unfinished = existing_runs(spec)
@@ -250,7 +255,7 @@ def train_grid(cells: Sequence[TrainSpec], pool: WorkerPool, *, reuse: bool = Tr
     in grid order. The bar counts episodes (or decisions) across the grid, what an earlier sweep
     trained included, and says the time left."""
     order = training_order(cells)
-    budgets = [c.episodes if c.episodes is not None else c.timesteps for c in cells]
+    budgets = [c.budget for c in cells]
     known = reuse and all(b is not None for b in budgets)
     total = sum(b for b in budgets if b is not None)
     unit = "ep" if cells and cells[0].episodes is not None else "step"

@@ -107,6 +107,13 @@ def test_grid_trains_seed_by_seed():
         ("dqn", "base"), ("dqn", "ground_truth"), ("double", "base"), ("double", "ground_truth")]
 
 
+def test_spec_budget_is_episodes_else_timesteps():
+    """The unit a cell's progress is counted in: its episode budget when it has one."""
+    assert sweep.TrainSpec("dqn", "base", 1, timesteps=300, episodes=7).budget == 7
+    assert sweep.TrainSpec("dqn", "base", 1, timesteps=300).budget == 300
+    assert sweep.TrainSpec("dqn", "base", 1).budget is None
+
+
 def test_cell_progress_reads_the_run_directories(tmp_path, scenario, trained_runs):
     """A finished cell counts its whole budget, an unfinished one what its episodes.csv logged
     (a half-written last line is not counted), a cell without a run nothing."""
