@@ -6,7 +6,8 @@ the paper's question, the agents against the rule-based drivers, the reactive-tr
 CSV behind each table, and copies of the figures. Only derived numbers: no recording, no trajectory.
 
 Differences between two methods have MOVER intervals (:func:`pdrl.experiments.stats.difference`)
-from each method's own interval (t over training seeds; Wilson over episodes for one seed). A
+from each method's own interval (t over training seeds, never narrower than the Wilson interval of
+the pooled test episodes; Wilson over episodes for one seed). A
 difference whose interval excludes 0 is called lower or higher; otherwise "no detectable
 difference" at that number of seeds.
 """
@@ -233,8 +234,10 @@ def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.
         "",
         f"Written by `pdrl report {results}` at commit {(git_commit() or 'unknown')[:7]}; the runs were trained at "
         f"{', '.join(training_commits(results)) or 'an unrecorded commit'}. {_grid_text(results, df)}",
-        "Collisions per 100 test episodes; [95 % interval]: t over training seeds (Wilson over episodes for "
-        "a rule-based driver, which has no seed). Differences: MOVER intervals from the two methods' "
+        "Collisions per 100 test episodes; [95 % interval]: t over training seeds, widened where needed to "
+        "contain the Wilson interval of all the seeds' test episodes pooled (with 2-3 seeds that agree by "
+        "chance the t interval alone shrinks to nothing) and kept at or above 0; Wilson over episodes for "
+        "a single seed and for a rule-based driver, which has no seed. Differences: MOVER intervals from the two methods' "
         "intervals; *lower* / *higher* when the interval excludes 0. The paper's \"collision number\" is a "
         "mean over 45 test runs of unstated length: compare its improvements, not its absolute numbers.",
         "",

@@ -110,21 +110,34 @@ def run_metrics(episodes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
     return df.iloc[order].reset_index(drop=True)
 
 
+CI_SEEDS = "t over seeds, at least wilson over the pooled episodes"
+CI_ONE_SEED = "wilson over episodes"
+
+
 def method_metrics(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
-    """One row per method: each metric's mean over seeds with a t interval; with a single
-    seed the proportions keep that run's Wilson interval (column ``ci``)."""
+    """One row per method: each metric's mean over seeds with a t interval (column ``ci``).
+
+    A proportion's interval over several seeds is the t interval widened to contain the Wilson
+    interval of all its episodes pooled, and kept inside [0, 100] %: with two or three seeds
+    that happen to agree the t interval alone shrinks to nothing, yet the test episodes alone
+    leave this much doubt. With a single seed a proportion keeps that run's Wilson interval."""
     rows = []
     for keys, g in runs.groupby(METHOD_KEYS, sort=False):
         row = dict(zip(METHOD_KEYS, keys, strict=True))
         n_seeds = len(g)
         row["seeds"] = n_seeds
         row["episodes"] = int(g["episodes"].sum())
-        row["ci"] = "t over seeds" if n_seeds > 1 else "wilson over episodes"
+        row["ci"] = CI_SEEDS if n_seeds > 1 else CI_ONE_SEED
         for m in METRICS:
             iv = t_interval(g[m].tolist(), confidence)
             lo, hi = iv.low, iv.high
             if n_seeds == 1 and m in PROPORTIONS:
                 lo, hi = float(g[f"{m}_low"].iloc[0]), float(g[f"{m}_high"].iloc[0])
+            elif m in PROPORTIONS:
+                hits = int(round(float((g[m] * g["episodes"]).sum()) / 100.0))
+                pooled = wilson_interval(hits, row["episodes"], confidence)
+                lo = max(0.0, min(lo, 100.0 * pooled.low))
+                hi = min(100.0, max(hi, 100.0 * pooled.high))
             row[m], row[f"{m}_low"], row[f"{m}_high"] = iv.estimate, lo, hi
         rows.append(row)
     return pd.DataFrame(rows)
@@ -188,7 +201,8 @@ def table2_markdown(t2: pd.DataFrame, *, episodes: int | None = None, traffic: s
         f"# Table II: collision number ({traffic} traffic)",
         "",
         "Collision number: collisions per 100 test episodes, mean over training seeds, "
-        "[95 % interval] (t over seeds; Wilson over episodes for a single seed). "
+        "[95 % interval] (t over seeds, widened to at least the Wilson interval of the pooled test "
+        "episodes and kept in [0, 100]; Wilson over episodes for a single seed). "
         "Improvement: (base - x) / base in %." + (f" {episodes} test episodes per run." if episodes else ""),
         "",
         "| Variant | Base | Ground-truth TTLC | Improvement % | Predicted TTLC | Improvement % |",

@@ -61,14 +61,32 @@ def test_run_metrics_by_hand():
 def test_method_metrics_t_over_seeds_and_wilson_for_one_seed():
     meth = method_metrics(run_metrics(_episodes(SPECS)))
     dqn = meth[(meth.variant == "dqn") & (meth.state == "base")].iloc[0]
-    iv = t_interval([12.0, 14.0])
-    assert dqn["seeds"] == 2 and dqn["ci"] == "t over seeds"
-    assert (dqn["collisions_per_100"], dqn["collisions_per_100_low"]) == pytest.approx((13.0, iv.low))
+    iv = t_interval([12.0, 14.0])  # wider than the pooled episodes' Wilson interval (13 of 100)
+    assert 100 * wilson_interval(13, 100).low > iv.low
+    assert dqn["seeds"] == 2 and dqn["ci"] == "t over seeds, at least wilson over the pooled episodes"
+    assert (dqn["collisions_per_100"], dqn["collisions_per_100_low"], dqn["collisions_per_100_high"]) == pytest.approx(
+        (13.0, max(0.0, iv.low), min(100.0, max(iv.high, 100 * wilson_interval(13, 100).high))))
     avg = meth[(meth.variant == "averaged") & (meth.state == "base")].iloc[0]
     w = wilson_interval(8, 40)
     assert avg["ci"] == "wilson over episodes"
     assert avg["collisions_per_100_low"] == pytest.approx(100 * w.low)
     assert math.isnan(avg["mean_speed_mps_low"])  # not a proportion: no interval from one seed
+
+
+def test_seeds_that_agree_keep_the_episodes_doubt():
+    """Two seeds with the same rate: the t interval has no width, the cell's interval is the
+    Wilson interval of the pooled episodes; a t interval reaching below 0 is cut at 0."""
+    specs = [("dqn", "base", 1, 50, 1, 0), ("dqn", "base", 2, 50, 1, 0),  # 2 / 100 twice
+             ("dqn", "predicted", 1, 50, 0, 0), ("dqn", "predicted", 2, 50, 3, 0)]  # 0 and 6 / 100
+    meth = method_metrics(run_metrics(_episodes(specs))).set_index("state")
+    w = wilson_interval(2, 100)
+    assert t_interval([2.0, 2.0]).low == t_interval([2.0, 2.0]).high == 2.0
+    assert (meth.loc["base", "collisions_per_100_low"], meth.loc["base", "collisions_per_100_high"]) == pytest.approx(
+        (100 * w.low, 100 * w.high))
+    assert t_interval([0.0, 6.0]).low < 0
+    assert meth.loc["predicted", "collisions_per_100_low"] == 0.0
+    assert meth.loc["predicted", "collisions_per_100_high"] == pytest.approx(t_interval([0.0, 6.0]).high)
+    assert meth.loc["base", "mean_speed_mps_low"] == meth.loc["base", "mean_speed_mps"]  # not a proportion: plain t
 
 
 def test_table2_layout_and_numbers():

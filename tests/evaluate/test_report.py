@@ -22,6 +22,14 @@ AGENTS = {
 RULES = {"idm": 3, "mobil": 1, "intention-mobil": 1}
 
 
+def over_seeds(counts) -> report.Interval:
+    """A cell's interval by hand: t over the seeds' rates, widened to the pooled episodes' Wilson."""
+    t = t_interval([100 * k / N for k in counts])
+    w = wilson_interval(sum(counts), N * len(counts))
+    return report.Interval(t.estimate, max(0.0, min(t.low, 100 * w.low)), min(100.0, max(t.high, 100 * w.high)),
+                           len(counts))
+
+
 def _row(method, kind, variant, state, traffic, seed, episode, collided):
     return dict(method=method, kind=kind, variant=variant, state=state, traffic=traffic, seed=seed,
                 run=f"{method}-s{seed}" if kind == "agent" else "", episode=episode, scenario="09-d1", recording=9,
@@ -49,10 +57,12 @@ def episodes(traffics=("replay",)) -> pd.DataFrame:
 def test_comparison_numbers_follow_from_the_episodes():
     meth = report.method_metrics(report.run_metrics(episodes()))
     cmp = report.comparison(meth).set_index("variant")
-    base = t_interval([20, 22, 18])
+    base = over_seeds(AGENTS["dqn", "base"])
     assert cmp.loc["dqn", "base"] == pytest.approx(20.0)
     assert (cmp.loc["dqn", "base_low"], cmp.loc["dqn", "base_high"]) == pytest.approx((base.low, base.high))
-    gt = t_interval([5, 6, 4])
+    gt = over_seeds(AGENTS["dqn", "ground_truth"])
+    assert gt.high == pytest.approx(100 * wilson_interval(15, 3 * N).high)  # the pooled episodes' doubt
+    assert gt.high > t_interval([5, 6, 4]).high
     d = report.difference(gt, base)
     assert cmp.loc["dqn", "ground_truth_minus_base"] == pytest.approx(-15.0)
     assert cmp.loc["dqn", "ground_truth_minus_base_high"] == pytest.approx(d.high) and d.high < 0
@@ -71,7 +81,7 @@ def test_agents_against_mobil_use_its_wilson_interval():
     meth = report.method_metrics(report.run_metrics(episodes()))
     vs = report.against_rules(meth).set_index("method")
     mobil = wilson_interval(1, N)
-    dqn_base = t_interval([20, 22, 18])
+    dqn_base = over_seeds(AGENTS["dqn", "base"])
     d = report.difference(dqn_base, report.Interval(100 * mobil.estimate, 100 * mobil.low, 100 * mobil.high, N))
     assert vs.loc["DQN / Base", "minus_rule"] == pytest.approx(19.0)
     assert vs.loc["DQN / Base", "minus_rule_low"] == pytest.approx(d.low)
