@@ -126,7 +126,8 @@ def method_metrics(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame
         row = dict(zip(METHOD_KEYS, keys, strict=True))
         n_seeds = len(g)
         row["seeds"] = n_seeds
-        row["episodes"] = int(g["episodes"].sum())
+        n_episodes = int(g["episodes"].sum())
+        row["episodes"] = n_episodes
         row["ci"] = CI_SEEDS if n_seeds > 1 else CI_ONE_SEED
         for m in METRICS:
             iv = t_interval(g[m].tolist(), confidence)
@@ -135,7 +136,7 @@ def method_metrics(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame
                 lo, hi = float(g[f"{m}_low"].iloc[0]), float(g[f"{m}_high"].iloc[0])
             elif m in PROPORTIONS:
                 hits = int(round(float((g[m] * g["episodes"]).sum()) / 100.0))
-                pooled = wilson_interval(hits, row["episodes"], confidence)
+                pooled = wilson_interval(hits, n_episodes, confidence)
                 lo = max(0.0, min(lo, 100.0 * pooled.low))
                 hi = min(100.0, max(hi, 100.0 * pooled.high))
             row[m], row[f"{m}_low"], row[f"{m}_high"] = iv.estimate, lo, hi
