@@ -61,6 +61,10 @@ class DemoConfig:
     """Where the evaluation writes its tables and figures."""
     workers: int = 2
     """Parallel worker processes for training and evaluation."""
+    eval_keep: str | None = None
+    """Where the evaluation keeps its finished test episodes for later evaluations (``pdrl evaluate``'s
+    ``keep``); None: its own output folder, cleared when it is done. ``--seeds`` sets it to the whole
+    grid's, so the full evaluation later plays only the seeds not evaluated yet."""
 
     def __post_init__(self) -> None:
         if (self.episodes is None) == (self.timesteps is None):
@@ -151,6 +155,8 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
         "--rule-based", ",".join(cfg.rule_based),
         "--eval-traffics", ",".join(cfg.eval_traffics),
     ]
+    if cfg.eval_keep is not None:
+        argv += ["--eval-keep", cfg.eval_keep]
     argv += ["--episodes", str(cfg.episodes)] if cfg.episodes is not None else ["--timesteps", str(cfg.timesteps)]
     if cfg.learning_starts is not None:
         argv += ["--set", f"agent.learning_starts={cfg.learning_starts}"]
@@ -198,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default=None, metavar="LIST",
                         help="override the preset's training seeds, comma-separated: e.g. `--preset reproduce "
                              "--seeds 1` evaluates the first seed of a grid still training (its finished runs are "
-                             "kept; it writes to OUT-s1 and, for reproduce, to REPORT-s1)")
+                             "kept; it writes to OUT-s1 and, for reproduce, to REPORT-s1; its test episodes are kept in "
+                             "OUT/episodes.partial, so the whole grid's evaluation plays only the other seeds)")
     parser.add_argument("--show", action="store_true", help="print the resolved preset and exit")
     args = parser.parse_args(argv)
     cfg = PRESETS[args.preset]
@@ -210,8 +217,10 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError:
             parser.error(f"--seeds expects comma-separated integers, got {args.seeds!r}")
         if seeds != cfg.seeds:
+            from pdrl.experiments import partial
+
             tag = "-s" + "-".join(map(str, seeds))
-            cfg = replace(cfg, seeds=seeds, out=cfg.out + tag,
+            cfg = replace(cfg, seeds=seeds, out=cfg.out + tag, eval_keep=str(Path(cfg.out) / partial.FOLDER),
                           report=None if cfg.report is None else cfg.report + tag)
     if args.show:
         print(json.dumps(asdict(cfg), indent=2))

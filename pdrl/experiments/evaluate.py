@@ -107,6 +107,11 @@ class EvalConfig:
     progress: bool = True
     retries: int = MAX_RETRIES
     """How often a chunk of episodes whose worker process died runs again on a new worker."""
+    keep: str | None = None
+    """Folder of finished episodes (``pdrl.experiments.partial``) shared with other evaluations; None:
+    ``OUT/episodes.partial``, removed once this evaluation has written its table. A shared folder is
+    left in place, so a later evaluation of more runs on the same episode list plays only the
+    episodes not in it (``pdrl demo --seeds 1,2`` keeps its episodes for the whole grid's)."""
 
     def __post_init__(self) -> None:
         if self.episodes is not None and self.episodes < 1:
@@ -459,11 +464,12 @@ def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: Eval
     methods = methods_for(run_dirs, cfg)
     specs = episodes_for(methods, cfg)
     out = Path(out_dir)
-    df = run_evaluation(methods, specs, cfg, pool, keep_dir=partial.partial_dir(out))
+    keep = Path(cfg.keep) if cfg.keep else partial.partial_dir(out)
+    df = run_evaluation(methods, specs, cfg, pool, keep_dir=keep)
     write_episodes(df, out)
     with atomic_file(out / "episode_list.csv") as fh:
         pd.DataFrame([asdict(s) for s in specs]).to_csv(fh, index=False, lineterminator="\n")
-    skip = {"progress", "workers", "backend", "address", "retries"}
+    skip = {"progress", "workers", "backend", "address", "retries", "keep"}
     if not any(RULES[r].reads_intentions for r in cfg.rule_based):
         skip |= {"state", "predictor_checkpoint"}  # they change nothing (and the file stays as it was)
     meta = {k: v for k, v in asdict(cfg).items() if k not in skip}
@@ -472,7 +478,8 @@ def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: Eval
     with atomic_file(out / "evaluation.json") as fh:
         json.dump(meta, fh, indent=2, sort_keys=True, default=str)
         fh.write("\n")
-    partial.remove(partial.partial_dir(out))  # everything is in episodes.csv now
+    if not cfg.keep:
+        partial.remove(partial.partial_dir(out))  # everything is in episodes.csv now
     return df
 
 

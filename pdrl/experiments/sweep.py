@@ -370,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "predicted with reactive traffic and --predictor-checkpoint)")
     p.add_argument("--scenario", default=None,
                    help="scenario config name or TOML path, for training and evaluation (default synthetic)")
+    p.add_argument("--eval-keep", default=None, metavar="DIR",
+                   help="keep every finished test episode in DIR, shared with later evaluations, and leave it "
+                        "there (default: OUT/episodes.partial, removed when the evaluation is written)")
     p.add_argument("--eval-traffics", type=_csv, default=None, metavar="LIST",
                    help="test every run in each of these traffic modes, e.g. replay,reactive (default: --traffic); "
                         "ground-truth runs are tested in replay only, intention-mobil reads predicted intentions "
@@ -397,7 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         reads = state == StateMode.PREDICTED or (state == StateMode.GROUND_TRUTH and other_traffic)
         eval_cfg = EvalConfig(episodes=args.eval_episodes, seed=args.eval_seed, scenario=args.scenario,
                               rule_based=rules, state=state or StateMode.BASE, traffics=traffics,
-                              predictor_checkpoint=args.predictor_checkpoint if reads else None)
+                              predictor_checkpoint=args.predictor_checkpoint if reads else None,
+                              keep=args.eval_keep)
         if args.address is not None and args.backend != "ray":
             raise ValueError("--address needs --backend ray")
         run_dirs, df, paths = run_sweep(cfg, args.out, eval_cfg, backend=args.backend, workers=args.workers,

@@ -180,3 +180,23 @@ def test_sweep_survives_a_worker_killed_while_training(tmp_path, scenario, evalu
     assert "a worker died running task " in caplog.text  # a cell, while training (not between tasks)
     assert len(run_dirs) == 2 and all(Path(d, "final_model.zip").exists() for d in run_dirs)
     _same_numbers(df, evaluated[1])
+
+
+def test_an_evaluation_of_part_of_the_runs_hands_its_episodes_to_the_whole(
+        tmp_path, trained_runs, scenario, evaluated, process_pool, caplog):
+    """``keep``: an evaluation of one run keeps its finished episodes in the folder the evaluation
+    of all the runs reads (and leaves it there); that one plays only the other run's episodes and
+    gives the numbers of an undisturbed evaluation, then clears the folder."""
+    whole = tmp_path / "whole"
+    shared = partial.partial_dir(whole)
+    cfg = eval_config(scenario, rule_based=("idm",))
+    first = evaluate_runs(trained_runs[:1], tmp_path / "part", cfg, pool=process_pool, keep=str(shared))
+    kept = list(shared.glob("*/*.json"))
+    assert len(kept) == len(first) > 0  # the run's episodes and idm's, left in place
+    with caplog.at_level(logging.WARNING):
+        df = evaluate_runs(trained_runs[:2], whole, cfg, pool=process_pool)
+    assert f"kept {len(kept)} finished episodes" in caplog.text
+    ref = evaluated[1]
+    ref = ref[ref["run"].isin([Path(r).name for r in trained_runs[:2]]) | (ref["method"] == "idm")]
+    pd.testing.assert_frame_equal(df, ref.reset_index(drop=True))
+    assert not shared.exists()
