@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
             from pdrl.experiments import partial
 
             tag = "-s" + "-".join(map(str, seeds))
-            cfg = replace(cfg, seeds=seeds, out=cfg.out + tag, eval_keep=str(Path(cfg.out) / partial.FOLDER),
+            cfg = replace(cfg, seeds=seeds, out=cfg.out + tag, eval_keep=str(partial.partial_dir(cfg.out)),
                           report=None if cfg.report is None else cfg.report + tag)
     if args.show:
         print(json.dumps(asdict(cfg), indent=2))

@@ -479,7 +479,7 @@ def evaluate_runs(run_dirs: Sequence[str | Path], out_dir: str | Path, cfg: Eval
         json.dump(meta, fh, indent=2, sort_keys=True, default=str)
         fh.write("\n")
     if not cfg.keep:
-        partial.remove(partial.partial_dir(out))  # everything is in episodes.csv now
+        partial.remove(keep)  # everything is in episodes.csv now
     return df
 
 
