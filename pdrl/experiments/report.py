@@ -18,19 +18,28 @@ import json
 import math
 import shutil
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
 from pdrl.agents import variant_label, variant_names
 from pdrl.envs.config import StateMode
-from pdrl.experiments.episodes import read_episodes
+from pdrl.experiments.figures import plot_collisions
+from pdrl.experiments.run_sources import PAGE_JSON, merge_runs, page_record, read_source
 from pdrl.experiments.stats import Interval, difference, mean_difference
 from pdrl.experiments.tables import _fmt as _f
-from pdrl.experiments.tables import _fmt_ci, method_label, method_metrics, run_metrics
+from pdrl.experiments.tables import (
+    _fmt_ci,
+    method_label,
+    method_metrics,
+    methods_markdown,
+    table2_from_methods,
+    table2_markdown,
+)
 from pdrl.experiments.train import git_commit
 
 
@@ -168,30 +177,13 @@ def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobi
     return pd.DataFrame(rows)
 
 
-def training_commits(results: Path) -> list[str]:
-    """The commits the sweep's runs were trained at (their run_info.json), short form."""
-    if not (results / "sweep.json").exists():
-        return []
-    commits = set()
-    for d in json.loads((results / "sweep.json").read_text()).get("runs", []):
-        try:
-            c = json.loads((Path(d) / "run_info.json").read_text()).get("git_commit")
-        except (OSError, json.JSONDecodeError):
-            continue
-        if c:
-            commits.add(str(c)[:7])
-    return sorted(commits)
-
-
-def _grid_text(results: Path, df: pd.DataFrame) -> str:
-    meta: dict = {}
-    if (results / "sweep.json").exists():
-        meta = json.loads((results / "sweep.json").read_text()).get("sweep", {})
-    agents = df[df["kind"] == "agent"]
+def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
+    meta = record.get("sweep", {})
+    agents = runs[runs["kind"] == "agent"]
     seeds = sorted({int(s) for s in agents["seed"]}) if len(agents) else []
     budget = (f"{meta['episodes']} training episodes" if meta.get("episodes") else
               f"{meta['timesteps']} training decisions" if meta.get("timesteps") else "the trainer's default budget")
-    n_eps = int(df["episode"].nunique())
+    n_eps = ", ".join(map(str, sorted(set(runs["episodes"]))))
     return (f"{len(set(agents['variant']))} variants x {len(set(agents['state']))} state modes x "
             f"{len(seeds)} training seeds ({', '.join(map(str, seeds))}), {budget} each on "
             f"{meta.get('traffic', 'replay')} traffic; every method tested on the same {n_eps} test episodes "
@@ -222,18 +214,26 @@ def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
     return L
 
 
-def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.DataFrame]]:
-    runs = run_metrics(df)
+def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None, command: str = "pdrl report",
+                    figures: Sequence[str] = (), curves_from: str = "") -> tuple[str, dict[str, pd.DataFrame]]:
+    """The page's text and the tables behind it, from the run table (``run_metrics``) and what
+    :func:`pdrl.experiments.run_sources.page_record` records of its sources."""
+    record = record or {}
     meth = method_metrics(runs)
     cells = Cells(meth)
     cmp_replay = comparison(meth, "replay")
     tables = {"comparison": cmp_replay}
-    traffics = sorted(set(df["traffic"]), key=lambda t: (t != "replay", t))
+    traffics = sorted(set(runs["traffic"]), key=lambda t: (t != "replay", t))
+    parts = record.get("sources", [])
+    parts_text = ("" if len(parts) < 2 else " Merged from " + "; ".join(
+        f"{p['path']} ({p['runs']} runs, from its {'test episodes' if p['read'] == 'episodes' else p['read']})"
+        for p in parts) + ".")
     L: list[str] = [
         "# Results: the paper's experiment on the synthetic default",
         "",
-        f"Written by `pdrl report {results}` at commit {(git_commit() or 'unknown')[:7]}; the runs were trained at "
-        f"{', '.join(training_commits(results)) or 'an unrecorded commit'}. {_grid_text(results, df)}",
+        f"Written by `{command}` at commit {(git_commit() or 'unknown')[:7]}; the runs were trained at "
+        f"{', '.join(record.get('training_commits', [])) or 'an unrecorded commit'}. {_grid_text(record, runs)}"
+        f"{parts_text}",
         "Collisions per 100 test episodes; [95 % interval]: t over training seeds, widened where needed to "
         "contain the Wilson interval of all the seeds' test episodes pooled (with 2-3 seeds that agree by "
         "chance the t interval alone shrinks to nothing) and kept at or above 0; Wilson over episodes for "
@@ -299,39 +299,62 @@ def report_markdown(df: pd.DataFrame, results: Path) -> tuple[str, dict[str, pd.
                       f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
             tables["agents_vs_mobil_reactive"] = vs_r
     L += ["", "## Figures", ""]
-    for png in sorted(results.glob("*.png")):
-        L.append(f"![{png.stem}]({png.name})")
+    for name in figures:
+        L.append(f"![{Path(name).stem}]({name})")
+    if curves_from:
+        L += ["", f"The training curves (loss_*, score_*) are those of the runs in {curves_from}."]
     L += ["", "Every method's metrics: [methods.md](methods.md); per run: runs.csv; the tables above as CSV "
-          "(comparison.csv, agents_vs_mobil*.csv, reactive.csv).", ""]
+          "(comparison.csv, agents_vs_mobil*.csv, reactive.csv). `pdrl report` can rebuild this page from "
+          "its folder (runs.csv, page.json) or merge it with more runs.", ""]
     tables["methods"] = meth
     tables["runs"] = runs
     return "\n".join(L), tables
 
 
-def write_report(results: str | Path, out: str | Path) -> dict[str, Path]:
-    """Write the results page of ``results`` (a ``pdrl sweep`` output folder) to ``out``."""
-    results, out = Path(results), Path(out)
-    src = next((results / n for n in ("episodes.parquet", "episodes.csv") if (results / n).exists()), None)
-    if src is None:
-        raise FileNotFoundError(f"{results} has no episodes.parquet or episodes.csv: run `pdrl sweep` "
-                                "(or `make reproduce`) first")
-    df = read_episodes(src)
-    text, tables = report_markdown(df, results)
+def write_report(results: str | Path | Sequence[str | Path], out: str | Path) -> dict[str, Path]:
+    """Write the results page of ``results`` to ``out``: one folder or several parts of one grid,
+    each an evaluation (``pdrl sweep``'s output) or an earlier page (:mod:`.run_sources`)."""
+    folders = [Path(results)] if isinstance(results, (str, Path)) else [Path(r) for r in results]
+    sources = [read_source(f) for f in folders]
+    runs = merge_runs(sources)
+    record = page_record(sources)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    meth = method_metrics(runs)
     paths: dict[str, Path] = {}
+    if len(meth):
+        paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
+    curves: dict[str, Path] = {}
+    for f in folders:
+        for png in sorted(f.glob("*.png")):
+            if png.name != "collisions.png" and png.name not in curves:
+                curves[png.name] = png
+    for name, png in curves.items():
+        if png.resolve() != (out / name).resolve():
+            with atomic_file(out / name, mode="wb") as fh, open(png, "rb") as src_fh:
+                shutil.copyfileobj(src_fh, fh)
+        paths[name] = out / name
+    curves_from = ", ".join(sorted({str(png.parent) for png in curves.values()})) if len(folders) > 1 else ""
+    command = "pdrl report " + " ".join(str(f) for f in folders)
+    text, tables = report_markdown(runs, record, command, sorted(paths), curves_from)
     for name, t in tables.items():
         with atomic_file(out / f"{name}.csv") as fh:
-            t.to_csv(fh, index=False, float_format="%.6g", lineterminator="\n")
+            # runs.csv is a source of later pages (run_sources): kept at full precision
+            t.to_csv(fh, index=False, float_format="%.17g" if name == "runs" else "%.6g", lineterminator="\n")
         paths[name] = out / f"{name}.csv"
-    for name in ("methods.md", "table2.md", "table2_reactive.md", *(p.name for p in results.glob("*.png"))):
-        if (results / name).exists() and (results / name).resolve() != (out / name).resolve():
-            with atomic_file(out / name, mode="wb") as fh:
-                with open(results / name, "rb") as src_fh:
-                    shutil.copyfileobj(src_fh, fh)
-            paths[name] = out / name
-    with atomic_file(out / "README.md") as fh:
-        fh.write(text)
-    paths["README.md"] = out / "README.md"
+    texts = {"methods.md": methods_markdown(meth)}
+    n_eps = int(runs["episodes"].max()) if len(runs) else None
+    agent_traffic = sorted(set(runs.loc[runs["kind"] == "agent", "traffic"]))
+    for traffic in agent_traffic:
+        suffix = "" if traffic == "replay" or len(agent_traffic) == 1 else f"_{traffic}"
+        texts[f"table2{suffix}.md"] = table2_markdown(table2_from_methods(meth, traffic), episodes=n_eps,
+                                                      traffic=traffic)
+    texts[PAGE_JSON] = json.dumps(record, indent=2) + "\n"
+    texts["README.md"] = text
+    for name, body in texts.items():
+        with atomic_file(out / name) as fh:
+            fh.write(body)
+        paths[name] = out / name
     return paths
 
 
@@ -340,11 +363,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="pdrl report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("results", help="a `pdrl sweep` output folder (holds episodes.parquet)")
-    p.add_argument("--out", default=None, help="where the page goes (default RESULTS/report)")
+    p.add_argument("results", nargs="+",
+                   help="a `pdrl sweep` output folder (holds episodes.parquet), or an earlier page's folder "
+                        "(runs.csv); several: parts of one grid, merged (e.g. seeds evaluated apart)")
+    p.add_argument("--out", default=None, help="where the page goes (default: the first RESULTS/report)")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        paths = write_report(args.results, args.out or Path(args.results) / "report")
+        paths = write_report(args.results, args.out or Path(args.results[0]) / "report")
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"pdrl report: {exc}", file=sys.stderr)
         return 2

@@ -102,9 +102,15 @@ def run_metrics(episodes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
             if m.value is not None:
                 row[m.name] = m.value(g)
         rows.append(row)
-    df = pd.DataFrame(rows)
-    if df.empty:
-        return df
+    return sort_runs(pd.DataFrame(rows))
+
+
+def sort_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """Runs in table order: agents by variant (the paper's order) and state, then the rule drivers;
+    within a method by traffic, seed and run."""
+    if runs.empty:
+        return runs
+    df = runs.reset_index(drop=True)
     order = sorted(range(len(df)), key=lambda i: (_order_key(df.variant[i], df.state[i], df.kind[i]),
                                                    df.traffic[i], int(df.seed[i]), df.run[i]))
     return df.iloc[order].reset_index(drop=True)
@@ -151,9 +157,17 @@ def table2(episodes: pd.DataFrame, traffic: str = "replay", confidence: float = 
     Collision number = collisions per 100 test episodes, mean over training seeds, with
     its 95 % interval; improvement % = (base - x) / base * 100. Missing cells are NaN."""
     agents = episodes[(episodes["kind"] == "agent") & (episodes["traffic"] == traffic)]
-    meth = method_metrics(run_metrics(agents, confidence), confidence) if len(agents) else pd.DataFrame(
-        columns=METHOD_KEYS + ["seeds", "collisions_per_100", "collisions_per_100_low",
-                               "collisions_per_100_high"])
+    return table2_from_methods(method_metrics(run_metrics(agents, confidence), confidence) if len(agents)
+                               else pd.DataFrame(), traffic)
+
+
+def table2_from_methods(meth: pd.DataFrame, traffic: str = "replay") -> pd.DataFrame:
+    """Table II from the method table (:func:`method_metrics`): its agents in ``traffic``."""
+    if len(meth):
+        meth = meth[(meth["kind"] == "agent") & (meth["traffic"] == traffic)]
+    if not len(meth):
+        meth = pd.DataFrame(columns=METHOD_KEYS + ["seeds", "collisions_per_100", "collisions_per_100_low",
+                                                   "collisions_per_100_high"])
     meth = meth.assign(cv=[canonical_variant(v) for v in meth["variant"]])
     extra = sorted(set(meth["cv"]) - set(variant_names()))
     rows = []

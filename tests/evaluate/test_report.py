@@ -3,6 +3,7 @@ table built by hand (so every number can be checked by arithmetic)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pandas as pd
@@ -10,7 +11,9 @@ import pytest
 
 from pdrl.experiments import report
 from pdrl.experiments.episodes import episodes_frame, write_episodes
+from pdrl.experiments.run_sources import read_run_table
 from pdrl.experiments.stats import t_interval, wilson_interval
+from pdrl.experiments.tables import method_metrics, run_metrics
 
 N = 100  # test episodes per run
 # collisions out of N per (variant, state) and seed 1, 2, 3
@@ -55,7 +58,7 @@ def episodes(traffics=("replay",)) -> pd.DataFrame:
 
 
 def test_comparison_numbers_follow_from_the_episodes():
-    meth = report.method_metrics(report.run_metrics(episodes()))
+    meth = method_metrics(run_metrics(episodes()))
     cmp = report.comparison(meth).set_index("variant")
     base = over_seeds(AGENTS["dqn", "base"])
     assert cmp.loc["dqn", "base"] == pytest.approx(20.0)
@@ -78,7 +81,7 @@ def test_comparison_numbers_follow_from_the_episodes():
 
 
 def test_agents_against_mobil_use_its_wilson_interval():
-    meth = report.method_metrics(report.run_metrics(episodes()))
+    meth = method_metrics(run_metrics(episodes()))
     vs = report.against_rules(meth).set_index("method")
     mobil = wilson_interval(1, N)
     dqn_base = over_seeds(AGENTS["dqn", "base"])
@@ -101,3 +104,64 @@ def test_the_page_and_its_files(tmp_path):
         assert (tmp_path / "page" / name).exists()
     assert not list((tmp_path / "page").glob(".*.tmp"))
     assert report.main([str(tmp_path / "missing")]) == 2
+
+
+def _part(df: pd.DataFrame, seeds, folder, sweep=None):
+    """The rule drivers and the agents of ``seeds``, as an evaluation of part of the grid would write them."""
+    part = df[(df["kind"] == "rule") | df["seed"].isin(seeds)]
+    write_episodes(part, folder)
+    if sweep is not None:
+        (folder / "sweep.json").write_text(json.dumps({"sweep": sweep, "runs": []}))
+    return folder
+
+
+def test_a_grid_evaluated_in_parts_gives_the_page_of_the_whole(tmp_path):
+    df = episodes(("replay", "reactive"))
+    whole = report.write_report(_part(df, (1, 2, 3), tmp_path / "whole"), tmp_path / "whole-page")
+    first = report.write_report(_part(df, (1, 2), tmp_path / "s1-2"), tmp_path / "page-s1-2")
+    merged = report.write_report([tmp_path / "page-s1-2", _part(df, (3,), tmp_path / "s3")], tmp_path / "merged")
+    for name in ("comparison", "methods", "runs", "agents_vs_mobil", "reactive"):
+        a, b = pd.read_csv(whole[name]), pd.read_csv(merged[name])
+        pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-5)
+    assert pd.read_csv(first["methods"])["seeds"].max() == 2  # the first part alone has two seeds
+    assert merged["table2.md"].read_text() == whole["table2.md"].read_text()
+    page = merged["README.md"].read_text()
+    assert "3 training seeds (1, 2, 3)" in page and "Merged from" in page
+    assert page.split("## Table II")[1] == whole["README.md"].read_text().split("## Table II")[1]
+    record = json.loads(merged["page.json"].read_text())
+    assert [s["read"] for s in record["sources"]] == ["runs.csv", "episodes"]
+    # a page is a source itself: rebuilt from its own folder it gives the same tables
+    again = report.write_report(tmp_path / "merged", tmp_path / "again")
+    assert again["comparison"].read_text() == merged["comparison"].read_text()
+
+
+def test_parts_that_disagree_are_refused(tmp_path):
+    df = episodes()
+    a = _part(df, (1, 2), tmp_path / "a", sweep={"episodes": 7000, "traffic": "replay"})
+    other = df.copy()
+    other.loc[(other["method"] == "idm") & (other["episode"] == 50), "collision"] = True  # the same driver, other results
+    b = _part(other, (3,), tmp_path / "b", sweep={"episodes": 7000, "traffic": "replay"})
+    with pytest.raises(ValueError, match=r"run idm \(replay\) is in .*a and in .*b with different results: field 'collisions' is 3 in one and 4"):
+        report.write_report([a, b], tmp_path / "page")
+    assert not (tmp_path / "page" / "README.md").exists()
+    c = _part(df, (3,), tmp_path / "c", sweep={"episodes": 300, "traffic": "replay"})
+    with pytest.raises(ValueError, match="not parts of one grid: sweep setting 'episodes' is 7000 in one and 300"):
+        report.write_report([a, c], tmp_path / "page")
+    short = _part(df[df["episode"] < 50], (3,), tmp_path / "short")
+    with pytest.raises(ValueError, match="different numbers of test episodes per run"):
+        report.write_report([a, short], tmp_path / "page")
+
+
+def test_a_broken_run_table_names_the_file_and_the_field(tmp_path, capsys):
+    page = report.write_report(_part(episodes(), (1,), tmp_path / "s1"), tmp_path / "page")
+    runs = page["runs"]
+    text = runs.read_text().splitlines()
+    head = text[0].split(",")
+    row = text[1].split(",")
+    row[head.index("episodes")] = "many"
+    runs.write_text("\n".join([text[0], ",".join(row), *text[2:]]) + "\n")
+    with pytest.raises(ValueError, match=r"runs\.csv: field 'episodes', row 2: expected a number, got 'many'"):
+        read_run_table(runs)
+    runs.write_text("kind,method\nagent,dqn/base\n")
+    assert report.main([str(tmp_path / "page")]) == 2
+    assert "column 'variant' missing" in capsys.readouterr().err
