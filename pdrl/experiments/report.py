@@ -302,7 +302,7 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     for name in figures:
         L.append(f"![{Path(name).stem}]({name})")
     if curves_from:
-        L += ["", f"The training curves (loss_*, score_*) are those of the runs in {curves_from}."]
+        L += ["", f"The training curves (loss_*, score_*) show the runs of {curves_from}."]
     L += ["", "Every method's metrics: [methods.md](methods.md); per run: runs.csv; the tables above as CSV "
           "(comparison.csv, agents_vs_mobil*.csv, reactive.csv). `pdrl report` can rebuild this page from "
           "its folder (runs.csv, page.json) or merge it with more runs.", ""]
@@ -324,17 +324,18 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     paths: dict[str, Path] = {}
     if len(meth):
         paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
-    curves: dict[str, Path] = {}
-    for f in folders:
-        for png in sorted(f.glob("*.png")):
+    curves: dict[str, tuple[Path, str]] = {}
+    for src in sources:
+        for png in sorted(src.path.glob("*.png")):
             if png.name != "collisions.png" and png.name not in curves:
-                curves[png.name] = png
-    for name, png in curves.items():
+                curves[png.name] = (png, src.curves)
+    for name, (png, _) in curves.items():
         if png.resolve() != (out / name).resolve():
             with atomic_file(out / name, mode="wb") as fh, open(png, "rb") as src_fh:
                 shutil.copyfileobj(src_fh, fh)
         paths[name] = out / name
-    curves_from = ", ".join(sorted({str(png.parent) for png in curves.values()})) if len(folders) > 1 else ""
+    curves_from = ", ".join(sorted({who for _, who in curves.values()}))
+    record["curves"] = curves_from
     command = "pdrl report " + " ".join(str(f) for f in folders)
     text, tables = report_markdown(runs, record, command, sorted(paths), curves_from)
     for name, t in tables.items():

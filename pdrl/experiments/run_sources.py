@@ -47,6 +47,8 @@ class RunSource:
     """The sweep's settings (``sweep.json``'s ``sweep``, or a page's record of them); empty if unknown."""
     commits: tuple[str, ...]
     """The commits its runs were trained at (short form), as far as recorded."""
+    curves: str = ""
+    """Whose training its loss and score figures show (a page's record, else the folder)."""
 
 
 def _run_commits(sweep_json: Path) -> tuple[str, ...]:
@@ -96,11 +98,11 @@ def read_source(folder: str | Path) -> RunSource:
         sweep_json = folder / SWEEP_JSON
         sweep = json.loads(sweep_json.read_text()).get("sweep", {}) if sweep_json.exists() else {}
         commits = _run_commits(sweep_json) if sweep_json.exists() else ()
-        return RunSource(folder, run_metrics(read_episodes(episodes)), True, sweep, commits)
+        return RunSource(folder, run_metrics(read_episodes(episodes)), True, sweep, commits, str(folder))
     if (folder / RUNS_CSV).exists():
         page = json.loads((folder / PAGE_JSON).read_text()) if (folder / PAGE_JSON).exists() else {}
         return RunSource(folder, read_run_table(folder / RUNS_CSV), False, page.get("sweep", {}),
-                         tuple(page.get("training_commits", ())))
+                         tuple(page.get("training_commits", ())), str(page.get("curves") or folder))
     raise FileNotFoundError(f"{folder} has no episodes.parquet, episodes.csv or {RUNS_CSV}: run `pdrl sweep` "
                             "(or `make reproduce`) first, or name a results page's folder")
 

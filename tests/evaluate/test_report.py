@@ -165,3 +165,18 @@ def test_a_broken_run_table_names_the_file_and_the_field(tmp_path, capsys):
     runs.write_text("kind,method\nagent,dqn/base\n")
     assert report.main([str(tmp_path / "page")]) == 2
     assert "column 'variant' missing" in capsys.readouterr().err
+
+
+def test_the_training_curves_say_whose_runs_they_show(tmp_path):
+    df = episodes()
+    s3 = _part(df, (3,), tmp_path / "s3")
+    (s3 / "loss_base.png").write_bytes(b"\x89PNG seed 3's curves")
+    first = report.write_report(_part(df, (1, 2), tmp_path / "s1-2"), tmp_path / "page-s1-2")
+    (tmp_path / "page-s1-2" / "loss_base.png").write_bytes(b"\x89PNG the first seeds' curves")
+    merged = report.write_report([tmp_path / "page-s1-2", s3], tmp_path / "merged")
+    assert merged["loss_base.png"].read_bytes() == b"\x89PNG the first seeds' curves"  # the first part's
+    assert f"show the runs of {tmp_path / 'page-s1-2'}." in merged["README.md"].read_text()
+    assert first["collisions.png"].read_bytes()[:4] == b"\x89PNG"
+    # a page rebuilt from a page keeps the record of whose runs its curves show
+    again = report.write_report(tmp_path / "merged", tmp_path / "again")
+    assert f"show the runs of {tmp_path / 'page-s1-2'}." in again["README.md"].read_text()
