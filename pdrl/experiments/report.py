@@ -184,10 +184,18 @@ def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
     budget = (f"{meta['episodes']} training episodes" if meta.get("episodes") else
               f"{meta['timesteps']} training decisions" if meta.get("timesteps") else "the trainer's default budget")
     n_eps = ", ".join(map(str, sorted(set(runs["episodes"]))))
-    return (f"{len(set(agents['variant']))} variants x {len(set(agents['state']))} state modes x "
+    text = (f"{len(set(agents['variant']))} variants x {len(set(agents['state']))} state modes x "
             f"{len(seeds)} training seeds ({', '.join(map(str, seeds))}), {budget} each on "
             f"{meta.get('traffic', 'replay')} traffic; every method tested on the same {n_eps} test episodes "
             f"(scenario '{meta.get('scenario') or 'synthetic'}', test split).")
+    short = [(method_label(g.iloc[0]), sorted({int(s) for s in g["seed"]}))
+             for _, g in agents.groupby(["variant", "state"], sort=False)]
+    short = [(label, have) for label, have in short if have != seeds]
+    if short:
+        text += (" Not every cell has every seed (the grid is not finished): "
+                 + "; ".join(f"{label} has seed{'s' if len(have) > 1 else ''} {', '.join(map(str, have))}"
+                             for label, have in short) + ".")
+    return text
 
 
 def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:

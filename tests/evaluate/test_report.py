@@ -180,3 +180,16 @@ def test_the_training_curves_say_whose_runs_they_show(tmp_path):
     # a page rebuilt from a page keeps the record of whose runs its curves show
     again = report.write_report(tmp_path / "merged", tmp_path / "again")
     assert f"show the runs of {tmp_path / 'page-s1-2'}." in again["README.md"].read_text()
+
+
+def test_a_page_says_which_cells_lack_a_seed(tmp_path):
+    df = episodes()
+    report.write_report(_part(df, (1, 2), tmp_path / "s1-2"), tmp_path / "page-s1-2")
+    dqn_s3 = df[(df["kind"] == "rule") | ((df["seed"] == 3) & (df["variant"] == "dqn"))]
+    merged = report.write_report([tmp_path / "page-s1-2", _part(dqn_s3, (3,), tmp_path / "s3")], tmp_path / "merged")
+    page = merged["README.md"].read_text()
+    assert ("Not every cell has every seed (the grid is not finished): Averaged DQN / Base has seeds 1, 2; "
+            "Averaged DQN / Ground-truth TTLC has seeds 1, 2; Averaged DQN / Predicted TTLC has seeds 1, 2.") in page
+    meth = pd.read_csv(merged["methods"]).set_index("method")
+    assert meth.loc["dqn/base", "seeds"] == 3 and meth.loc["averaged/base", "seeds"] == 2
+    assert "Not every cell" not in (tmp_path / "page-s1-2" / "README.md").read_text()
