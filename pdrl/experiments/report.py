@@ -223,7 +223,7 @@ def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
 
 
 def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None, command: str = "pdrl report",
-                    figures: Sequence[str] = (), curves_from: str = "") -> tuple[str, dict[str, pd.DataFrame]]:
+                    figures: Sequence[str] = ()) -> tuple[str, dict[str, pd.DataFrame]]:
     """The page's text and the tables behind it, from the run table (``run_metrics``) and what
     :func:`pdrl.experiments.run_sources.page_record` records of its sources."""
     record = record or {}
@@ -309,8 +309,8 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     L += ["", "## Figures", ""]
     for name in figures:
         L.append(f"![{Path(name).stem}]({name})")
-    if curves_from:
-        L += ["", f"The training curves (loss_*, score_*) show the runs of {curves_from}."]
+    if record.get("curves"):
+        L += ["", f"The training curves (loss_*, score_*) show the runs of {record['curves']}."]
     L += ["", "Every method's metrics: [methods.md](methods.md); per run: runs.csv; the tables above as CSV "
           "(comparison.csv, agents_vs_mobil*.csv, reactive.csv). `pdrl report` can rebuild this page from "
           "its folder (runs.csv, page.json) or merge it with more runs.", ""]
@@ -328,10 +328,7 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     record = page_record(sources)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    meth = method_metrics(runs)
     paths: dict[str, Path] = {}
-    if len(meth):
-        paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
     curves: dict[str, tuple[Path, str]] = {}
     for src in sources:
         for png in sorted(src.path.glob("*.png")):
@@ -342,10 +339,13 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
             with atomic_file(out / name, mode="wb") as fh, open(png, "rb") as src_fh:
                 shutil.copyfileobj(src_fh, fh)
         paths[name] = out / name
-    curves_from = ", ".join(sorted({who for _, who in curves.values()}))
-    record["curves"] = curves_from
+    record["curves"] = ", ".join(sorted({who for _, who in curves.values()}))
     command = "pdrl report " + " ".join(str(f) for f in folders)
-    text, tables = report_markdown(runs, record, command, sorted(paths), curves_from)
+    figures = sorted([*paths, *(["collisions.png"] if len(runs) else [])])
+    text, tables = report_markdown(runs, record, command, figures)
+    meth = tables["methods"]
+    if len(meth):
+        paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
     for name, t in tables.items():
         with atomic_file(out / f"{name}.csv") as fh:
             # runs.csv is a source of later pages (run_sources): kept at full precision
