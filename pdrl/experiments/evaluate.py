@@ -524,6 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="process pool or Ray")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--keep", default=None, metavar="DIR",
+                   help="keep every finished test episode in DIR and leave it there, so that a later "
+                        "evaluation with the same DIR plays only the episodes not in it (default: "
+                        "OUT/episodes.partial, removed when the evaluation is written)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write the tables only")
     return p
@@ -551,6 +555,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 + ([("ego_placement", args.ego_placement)] if args.ego_placement else []))),
             state=args.state, predictor_checkpoint=args.predictor_checkpoint, progress=not args.no_progress,
             traffics=tuple(t for t in args.traffics.split(",") if t) if args.traffics is not None else None,
+            keep=args.keep,
         )
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")

@@ -200,3 +200,22 @@ def test_an_evaluation_of_part_of_the_runs_hands_its_episodes_to_the_whole(
     ref = ref[ref["run"].isin([Path(r).name for r in trained_runs[:2]]) | (ref["method"] == "idm")]
     pd.testing.assert_frame_equal(df, ref.reset_index(drop=True))
     assert not shared.exists()
+
+
+def test_cli_keep_hands_the_episodes_to_a_later_evaluation(tmp_path, scenario, caplog):
+    """``pdrl evaluate --keep DIR``: the folder is left in place, and an evaluation of more methods
+    with the same DIR plays only what is not in it, with the same numbers for what is."""
+    from pdrl.experiments import evaluate
+
+    shared = tmp_path / "kept"
+    common = ["--episodes", "3", "--scenario", str(scenario), "--recordings", "3", "--workers", "1",
+              "--no-progress", "--no-figures", "--keep", str(shared)]
+    assert evaluate.main(["--rule-based", "idm", "--out", str(tmp_path / "part"), *common]) == 0
+    assert len(list(shared.glob("*/*.json"))) == 3
+    with caplog.at_level(logging.WARNING):
+        assert evaluate.main(["--rule-based", "idm,mobil", "--out", str(tmp_path / "whole"), *common]) == 0
+    assert "kept 3 finished episodes" in caplog.text and "playing the 3 missing" in caplog.text
+    assert len(list(shared.glob("*/*.json"))) == 6  # still there, with mobil's episodes too
+    part = pd.read_csv(tmp_path / "part" / "episodes.csv")
+    whole = pd.read_csv(tmp_path / "whole" / "episodes.csv")
+    pd.testing.assert_frame_equal(whole[whole["method"] == "idm"].reset_index(drop=True), part)
