@@ -37,7 +37,7 @@ from pdrl.experiments.tables import (
     method_label,
     method_metrics,
     methods_markdown,
-    table2_from_methods,
+    table2_by_traffic,
     table2_markdown,
 )
 from pdrl.experiments.train import git_commit
@@ -353,11 +353,8 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
         paths[name] = out / f"{name}.csv"
     texts = {"methods.md": methods_markdown(meth)}
     n_eps = int(runs["episodes"].max()) if len(runs) else None
-    agent_traffic = sorted(set(runs.loc[runs["kind"] == "agent", "traffic"]))
-    for traffic in agent_traffic:
-        suffix = "" if traffic == "replay" or len(agent_traffic) == 1 else f"_{traffic}"
-        texts[f"table2{suffix}.md"] = table2_markdown(table2_from_methods(meth, traffic), episodes=n_eps,
-                                                      traffic=traffic)
+    for suffix, traffic, t2 in table2_by_traffic(meth):
+        texts[f"table2{suffix}.md"] = table2_markdown(t2, episodes=n_eps, traffic=traffic)
     texts[PAGE_JSON] = json.dumps(record, indent=2) + "\n"
     texts["README.md"] = text
     for name, body in texts.items():

@@ -12,7 +12,13 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.experiments.episodes import read_episodes
 from pdrl.experiments.figures import plot_collisions, plot_training
-from pdrl.experiments.tables import method_metrics, methods_markdown, run_metrics, table2, table2_markdown
+from pdrl.experiments.tables import (
+    method_metrics,
+    methods_markdown,
+    run_metrics,
+    table2_by_traffic,
+    table2_markdown,
+)
 
 
 def _write_text(path: Path, text: str) -> Path:
@@ -43,10 +49,7 @@ def write_results(episodes: pd.DataFrame | str | Path, out_dir: str | Path, *,
     paths = {"runs_csv": _write_csv(out / "runs.csv", runs),
              "methods_csv": _write_csv(out / "methods.csv", meth),
              "methods_md": _write_text(out / "methods.md", methods_markdown(meth))}
-    agent_traffic = sorted(set(df.loc[df["kind"] == "agent", "traffic"]))
-    for traffic in agent_traffic:
-        suffix = "" if traffic == "replay" or len(agent_traffic) == 1 else f"_{traffic}"
-        t2 = table2(df, traffic, confidence)
+    for suffix, traffic, t2 in table2_by_traffic(meth):
         n_eps = int(df.loc[(df["kind"] == "agent") & (df["traffic"] == traffic), "episode"].nunique())
         paths[f"table2{suffix}_csv"] = _write_csv(out / f"table2{suffix}.csv", t2)
         paths[f"table2{suffix}_md"] = _write_text(out / f"table2{suffix}.md",

@@ -161,6 +161,14 @@ def table2(episodes: pd.DataFrame, traffic: str = "replay", confidence: float = 
                                else pd.DataFrame(), traffic)
 
 
+def table2_by_traffic(meth: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
+    """``(file suffix, traffic, Table II)`` for each traffic the agents of ``meth`` were tested in:
+    suffix "" for replay (or the only traffic), ``_<traffic>`` for the others (``table2_reactive``)."""
+    traffics = sorted(set(meth.loc[meth["kind"] == "agent", "traffic"])) if len(meth) else []
+    return [("" if t == "replay" or len(traffics) == 1 else f"_{t}", t, table2_from_methods(meth, t))
+            for t in traffics]
+
+
 def table2_from_methods(meth: pd.DataFrame, traffic: str = "replay") -> pd.DataFrame:
     """Table II from the method table (:func:`method_metrics`): its agents in ``traffic``."""
     if len(meth):
