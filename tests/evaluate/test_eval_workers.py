@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pdrl.experiments import partial
+from pdrl.experiments import evaluate, partial
 from pdrl.experiments.evaluate import evaluate_runs
 from pdrl.experiments.executors import WorkerLost, WorkerPool
 from tests.evaluate.conftest import eval_config
@@ -205,8 +205,6 @@ def test_an_evaluation_of_part_of_the_runs_hands_its_episodes_to_the_whole(
 def test_cli_keep_hands_the_episodes_to_a_later_evaluation(tmp_path, scenario, caplog):
     """``pdrl evaluate --keep DIR``: the folder is left in place, and an evaluation of more methods
     with the same DIR plays only what is not in it, with the same numbers for what is."""
-    from pdrl.experiments import evaluate
-
     shared = tmp_path / "kept"
     common = ["--episodes", "3", "--scenario", str(scenario), "--recordings", "3", "--workers", "1",
               "--no-progress", "--no-figures", "--keep", str(shared)]
