@@ -4,7 +4,10 @@ Works on any folder in the official layout (real HighD or synthetic). Per
 recording and in total: vehicles, truck share, share of truck frames on the
 rightmost lane, speed distribution per class (per-vehicle mean speed from
 tracksMeta), lane-change share (vehicles with numLaneChanges > 0), lane-change
-durations and time/distance headways (rows with a preceding vehicle).
+durations and time/distance headways (rows with a preceding vehicle), and lane use:
+per carriageway and 5-minute interval, each lane's share of the vehicles passing the
+stretch's middle, its flow and its highest 1-minute flow, by flow class (the pattern
+of keep-right motorways: the left lane's share grows with flow).
 
 Lane-change duration estimate: around each frame where ``laneId`` changes, the
 run of consecutive frames in which the box centre moves towards the new lane
@@ -28,6 +31,12 @@ _TRACK_COLUMNS = [
     "frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "dhw", "thw",
     "precedingId", "followingId", "laneId",
 ]  # fmt: skip
+INTERVAL = 300.0
+"""Counting interval (s) of the lane shares: 5 minutes, as in loop-detector lane-use studies."""
+MINUTE = 60.0
+"""Short counting interval (s) of the lane flows."""
+FLOW_CLASSES = (0.0, 600.0, 900.0, 1200.0, 1500.0, float("inf"))
+"""Class bounds (veh/h/lane) of an interval's mean flow per lane, for the lane-share table."""
 THW_BIN = 0.1
 """Bin width (s) of the THW histograms whose mode is reported."""
 SPEED_BIN = 5.0
@@ -58,6 +67,7 @@ class RecordingStats:
     cut_left: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # the change was to the left
     lane_speed_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per lane from the right (m/s)
     lane_rows: np.ndarray = field(default_factory=lambda: np.zeros(0))  # frames per lane from the right
+    lane_use: pd.DataFrame = field(default_factory=lambda: pd.DataFrame())  # see lane_intervals()
 
     @property
     def truck_share(self) -> float:
@@ -182,6 +192,133 @@ def new_follower_headways(tracks: pd.DataFrame, direction: dict[int, int] | pd.S
     return gap[keep] / v[keep], v[keep], left[keep]
 
 
+def middle_crossings(
+    tracks: pd.DataFrame, direction: pd.Series, n_upper: int, n_lower: int, frame_rate: float
+) -> pd.DataFrame:
+    """Every vehicle passing the middle of the recorded stretch: its direction, time, lane and speed.
+
+    The middle is that of the x range the boxes cover. A vehicle counts in the first
+    frame whose box centre is at or past the middle in its direction of travel, after
+    a frame before it (a track that starts past the middle never passes it here).
+    Columns: ``direction``, ``t`` (s from frame 0), ``lane`` (0 = rightmost),
+    ``speed`` (m/s).
+    """
+    t = tracks.sort_values(["id", "frame"], kind="stable")
+    ids = t["id"].to_numpy()
+    x = t["x"].to_numpy(float) + 0.5 * t["width"].to_numpy(float)
+    mid = 0.5 * (float(t["x"].min()) + float((t["x"] + t["width"]).max())) if len(t) else 0.0
+    d = direction.reindex(ids).to_numpy()
+    past = np.where(d == 2, x >= mid, x <= mid)  # direction 2 drives +x, direction 1 -x
+    cross = np.zeros(len(t), bool)
+    cross[1:] = past[1:] & ~past[:-1] & (ids[1:] == ids[:-1])
+    lane = lanes_from_right(t["laneId"].to_numpy()[cross], d[cross], n_upper, n_lower)
+    return pd.DataFrame(
+        {
+            "direction": d[cross].astype(np.int64),
+            "t": t["frame"].to_numpy()[cross] / frame_rate,
+            "lane": np.clip(lane, 0, max(n_upper, n_lower) - 2),
+            "speed": np.abs(t["xVelocity"].to_numpy(float)[cross]),
+        }
+    )
+
+
+def lane_intervals(crossings: pd.DataFrame, lanes: int, duration: float) -> pd.DataFrame:
+    """Per carriageway and complete INTERVAL: each lane's share, flow and highest 1-minute flow.
+
+    One row per (direction, interval) with ``start`` (s), ``lanes``, ``flow`` (the
+    interval's mean flow per lane, veh/h/lane) and, per lane k from the right,
+    ``share_k`` (of the vehicles passing the middle), ``flow_k`` (veh/h over the
+    interval), ``peak1_k`` (highest MINUTE flow inside it, veh/h) and ``speed_k``
+    (mean speed of its vehicles, km/h; NaN for an empty lane). Intervals that the
+    recording does not cover completely are left out.
+    """
+    n_int = int(np.floor(duration / INTERVAL + 1e-9))
+    c = crossings[crossings["t"] < n_int * INTERVAL]
+    rows = []
+    per_int = int(round(INTERVAL / MINUTE))
+    for d in (1, 2):
+        cd = c[c["direction"] == d]
+        k = np.floor(cd["t"].to_numpy() / INTERVAL).astype(np.int64)
+        m = np.floor(cd["t"].to_numpy() / MINUTE).astype(np.int64)
+        lane = cd["lane"].to_numpy()
+        speed = cd["speed"].to_numpy()
+        counts = np.zeros((n_int, lanes))
+        np.add.at(counts, (k, lane), 1.0)
+        speeds = np.zeros((n_int, lanes))
+        np.add.at(speeds, (k, lane), speed)
+        minute = np.zeros((n_int * per_int, lanes))
+        np.add.at(minute, (m, lane), 1.0)
+        peak = minute.reshape(n_int, per_int, lanes).max(axis=1) * 3600.0 / MINUTE
+        for i in range(n_int):
+            total = counts[i].sum()
+            row: dict[str, float] = {
+                "direction": d, "start": i * INTERVAL, "lanes": lanes,
+                "flow": total / lanes * 3600.0 / INTERVAL,
+            }  # fmt: skip
+            for j in range(lanes):
+                row[f"share_{j}"] = counts[i, j] / total if total else float("nan")
+                row[f"flow_{j}"] = counts[i, j] * 3600.0 / INTERVAL
+                row[f"peak1_{j}"] = peak[i, j]
+                row[f"speed_{j}"] = speeds[i, j] / counts[i, j] * 3.6 if counts[i, j] else float("nan")
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (average ranks for ties); NaN for fewer than 3 pairs."""
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 3:
+        return float("nan")
+    ra = pd.Series(a[ok]).rank().to_numpy()
+    rb = pd.Series(b[ok]).rank().to_numpy()
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+@dataclass(frozen=True)
+class LaneUse:
+    """The lane-use summary of a set of 5-minute intervals (one lane count)."""
+
+    lanes: int
+    intervals: int
+    low_left: float
+    """Mean left-lane share over the intervals below 1,200 veh/h/lane (0-1)."""
+    low_right: float
+    """Mean right-lane share over the same intervals (0-1)."""
+    low_intervals: int
+    rank_flow_left: float
+    """Spearman correlation of an interval's flow per lane and its left-lane share."""
+    peak5: float
+    """Highest 5-minute flow of any lane (veh/h)."""
+    peak1: float
+    """Highest 1-minute flow of any lane (veh/h)."""
+
+
+LOW_FLOW = 1200.0
+"""Flow per lane (veh/h/lane) below which keep-right traffic leaves the left lane the smallest share."""
+
+
+def lane_use_summary(use: pd.DataFrame, lanes: int) -> LaneUse:
+    """What the lane-usage targets read off the intervals of ``lanes``-lane carriageways."""
+    u = use[use["lanes"] == lanes] if len(use) else use
+    left = f"share_{lanes - 1}"
+    if len(u) == 0:
+        nan = float("nan")
+        return LaneUse(lanes, 0, nan, nan, 0, nan, nan, nan)
+    low = u[u["flow"] < LOW_FLOW]
+    return LaneUse(
+        lanes=lanes,
+        intervals=len(u),
+        low_left=float(low[left].mean()) if len(low) else float("nan"),
+        low_right=float(low["share_0"].mean()) if len(low) else float("nan"),
+        low_intervals=len(low),
+        rank_flow_left=rank_correlation(u["flow"].to_numpy(float), u[left].to_numpy(float)),
+        peak5=float(u[[f"flow_{j}" for j in range(lanes)]].to_numpy().max()),
+        peak1=float(u[[f"peak1_{j}" for j in range(lanes)]].to_numpy().max()),
+    )
+
+
 def recording_stats(root: Path, recording: int) -> RecordingStats:
     """Statistics of one recording under ``root`` (a HighD root holding ``data/``)."""
     files = schema.recording_files(root, recording)
@@ -223,6 +360,11 @@ def recording_stats(root: Path, recording: int) -> RecordingStats:
     k = np.clip(k, 0, n_lanes - 1)
     st.lane_rows = np.bincount(k, minlength=n_lanes).astype(float)
     st.lane_speed_sum = np.bincount(k, weights=np.abs(tracks["xVelocity"].to_numpy(float)), minlength=n_lanes)
+    crossings = middle_crossings(
+        tracks, info["drivingDirection"], len(upper), len(lower), float(rec["frameRate"].iloc[0])
+    )
+    st.lane_use = lane_intervals(crossings, n_lanes, st.duration)
+    st.lane_use.insert(0, "recording", recording)
     return st
 
 
@@ -252,6 +394,8 @@ def pooled(parts: list[RecordingStats]) -> RecordingStats:
     for p in parts:  # lane k from the right pooled over 2- and 3-lane recordings
         total.lane_rows[: len(p.lane_rows)] += p.lane_rows
         total.lane_speed_sum[: len(p.lane_speed_sum)] += p.lane_speed_sum
+    use = [p.lane_use for p in parts if len(p.lane_use)]
+    total.lane_use = pd.concat(use, ignore_index=True) if use else pd.DataFrame()
     return total
 
 
@@ -371,6 +515,66 @@ def behaviour_tables(total: RecordingStats) -> list[tuple[str, list[str], list[l
     ]  # fmt: skip
 
 
+def _class_name(lo: float, hi: float) -> str:
+    if lo == 0:
+        return f"up to {hi:,.0f}"
+    return f"{lo:,.0f} and more" if hi == float("inf") else f"{lo:,.0f}-{hi:,.0f}"
+
+
+def lane_use_tables(total: RecordingStats) -> list[tuple[str, list[str], list[list[str]]]]:
+    """Lane shares by flow class and the lane-usage summary, per lane count present."""
+    use = total.lane_use
+    out: list[tuple[str, list[str], list[list[str]]]] = []
+    if len(use) == 0:
+        return out
+    for lanes in sorted(int(n) for n in use["lanes"].unique()):
+        u = use[use["lanes"] == lanes]
+        names = _lane_names(lanes)
+        header = ["mean flow per lane (veh/h)", "intervals", *(f"{nm} %" for nm in names)]
+        header += [f"{names[-1]}-lane km/h", "highest 5-min lane flow (veh/h)", "highest 1-min lane flow (veh/h)"]
+        rows = []
+        for lo, hi in zip(FLOW_CLASSES, FLOW_CLASSES[1:], strict=False):
+            sel = u[(u["flow"] >= lo) & (u["flow"] < hi)]
+            if len(sel) == 0:
+                continue
+            flows = sel[[f"flow_{j}" for j in range(lanes)]].to_numpy()
+            peaks = sel[[f"peak1_{j}" for j in range(lanes)]].to_numpy()
+            rows.append(
+                [_class_name(lo, hi), str(len(sel))]
+                + [_pct(float(sel[f"share_{j}"].mean())) for j in range(lanes)]
+                + [f"{sel[f'speed_{lanes - 1}'].mean():.0f}", f"{flows.max():,.0f}", f"{peaks.max():,.0f}"]
+            )
+        s = lane_use_summary(use, lanes)
+        rows.append(
+            [f"all ({lanes}-lane carriageways)", str(s.intervals)]
+            + [_pct(float(u[f"share_{j}"].mean())) for j in range(lanes)]
+            + [f"{u[f'speed_{lanes - 1}'].mean():.0f}", f"{s.peak5:,.0f}", f"{s.peak1:,.0f}"]
+        )
+        out.append(
+            (
+                f"Lane shares of the vehicles passing the stretch's middle, per carriageway and "
+                f"{INTERVAL / 60:g}-minute interval, by the interval's mean flow per lane ({lanes} lanes)",
+                header,
+                rows,
+            )
+        )
+        out.append(
+            (
+                f"Lane use against keep-right motorways ({lanes} lanes)",
+                ["quantity", "value"],
+                [
+                    [f"{names[-1]} lane, mean share below {LOW_FLOW:,.0f} veh/h/lane "
+                     f"({s.low_intervals} intervals)", _pct(s.low_left)],
+                    [f"right lane, mean share below {LOW_FLOW:,.0f} veh/h/lane", _pct(s.low_right)],
+                    [f"rank correlation (Spearman) of flow and {names[-1]}-lane share", f"{s.rank_flow_left:+.2f}"],
+                    ["highest 5-minute lane flow (veh/h)", f"{s.peak5:,.0f}"],
+                    ["highest 1-minute lane flow (veh/h)", f"{s.peak1:,.0f}"],
+                ],
+            )
+        )  # fmt: skip
+    return out
+
+
 def tables(
     parts: list[RecordingStats], total: RecordingStats
 ) -> list[tuple[str, list[str], list[list[str]]]]:
@@ -419,6 +623,7 @@ def tables(
         ("Speed per class (per-vehicle mean, km/h), all recordings", ["class", *dist_header[1:]], speed_rows),
         ("Lane changes and headways, all recordings", dist_header, other_rows),
         *behaviour_tables(total),
+        *lane_use_tables(total),
     ]
 
 

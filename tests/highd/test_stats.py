@@ -137,3 +137,51 @@ def test_behaviour_tables_on_a_generated_folder(root, tmp_path):
     for item in ("mode s (0.1 s bins)", "new-follower THW at lane changes", "< 0.5 s %", "| middle |", "strictly",
                  "| Truck |", "per 100 vehicles"):  # fmt: skip
         assert item in text, item
+
+
+def _crossing(track_id: int, direction: int, t: float, lane_id: int) -> list[dict]:
+    """Two frames of a vehicle whose box centre passes x = 202 m (the middle below) at time t."""
+    f = int(round(t * 25))
+    xs = (195.0, 205.0) if direction == 2 else (205.0, 195.0)
+    v = 30.0 if direction == 2 else -30.0
+    return [dict(frame=f - 1 + i, id=track_id, x=x, width=4.0, laneId=lane_id, xVelocity=v) for i, x in enumerate(xs)]
+
+
+def test_lane_shares_flows_and_peaks_at_the_middle():
+    # direction 2 (lanes 6-8, right = 8): interval 0 has 3 right (minute 0), 2 middle
+    # (minute 1), 1 left; interval 1 has 3 left in its first minute; one after the recording
+    plan = [(10, 8), (20, 8), (30, 8), (70, 7), (80, 7), (130, 6), (301, 6), (302, 6), (303, 6), (610, 8)]
+    rows = [r for i, (t, lane) in enumerate(plan) for r in _crossing(i + 1, 2, t, lane)]
+    rows += _crossing(50, 1, 100.0, 2)  # direction 1, its right lane (laneId 2)
+    tracks = pd.DataFrame(rows)
+    direction = pd.Series({i: (1 if i == 50 else 2) for i in tracks["id"].unique()})
+    c = stats.middle_crossings(tracks, direction, 4, 4, 25.0)
+    assert len(c) == 11
+    assert sorted(c.loc[c["direction"] == 2, "lane"].tolist()) == [0, 0, 0, 0, 1, 1, 2, 2, 2, 2]
+    assert c.loc[c["direction"] == 1, "lane"].tolist() == [0]
+    assert c["speed"].tolist() == pytest.approx([30.0] * 11)
+    use = stats.lane_intervals(c, 3, 600.0)
+    assert len(use) == 4  # 2 directions x 2 complete intervals; t = 610 s is outside
+    d2 = use[use["direction"] == 2].set_index("start")
+    assert d2.loc[0.0, "flow"] == pytest.approx(6 / 3 * 12)  # veh/h/lane over 5 minutes
+    assert [d2.loc[0.0, f"share_{j}"] for j in range(3)] == pytest.approx([1 / 2, 1 / 3, 1 / 6])
+    assert d2.loc[0.0, "flow_0"] == pytest.approx(36.0)
+    assert d2.loc[0.0, "peak1_0"] == pytest.approx(180.0) and d2.loc[0.0, "peak1_1"] == pytest.approx(120.0)
+    assert d2.loc[300.0, "share_2"] == 1.0 and d2.loc[300.0, "peak1_2"] == pytest.approx(180.0)
+    assert d2.loc[0.0, "speed_0"] == pytest.approx(108.0)
+    d1 = use[use["direction"] == 1].set_index("start")
+    assert d1.loc[0.0, "share_0"] == 1.0 and np.isnan(d1.loc[300.0, "share_0"])
+    s = stats.lane_use_summary(use, 3)
+    assert s.intervals == 4 and s.low_intervals == 4
+    assert s.low_left == pytest.approx((1 / 6 + 1.0 + 0.0) / 3)  # the empty interval has no share
+    assert s.low_right == pytest.approx((1 / 2 + 0.0 + 1.0) / 3)
+    assert s.peak5 == pytest.approx(36.0) and s.peak1 == pytest.approx(180.0)
+
+
+def test_rank_correlation():
+    a = np.array([1.0, 2.0, 3.0, 4.0])
+    assert stats.rank_correlation(a, 10 * a) == pytest.approx(1.0)
+    assert stats.rank_correlation(a, -(a**3)) == pytest.approx(-1.0)
+    assert stats.rank_correlation(a, np.array([1.0, 1.0, 2.0, 2.0])) == pytest.approx(0.894, abs=1e-3)
+    assert np.isnan(stats.rank_correlation(a[:2], a[:2]))
+    assert np.isnan(stats.rank_correlation(a, np.full(4, np.nan)))
