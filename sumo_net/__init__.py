@@ -51,18 +51,28 @@ def netconvert_binary() -> str:
     return path
 
 
-def build(lanes: int, out: Path) -> Path:
+def build(lanes: int, out: Path, exit_x: float = EXIT_X) -> Path:
     """Build the network for ``lanes`` lanes from the plain-XML sources into ``out``.
 
+    ``exit_x``: where the edge ends (m); other values than EXIT_X give a longer or
+    shorter road of the same cross-section (the synthetic traffic generator's road).
     Writes atomically: a temporary file in the target folder, then a rename.
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".net.xml", dir=out.parent)
     os.close(fd)
+    nodes = NET_DIR / f"highway{lanes}.nod.xml"
+    if exit_x != EXIT_X:
+        text = nodes.read_text()
+        exit_attr = f'id="exit" x="{EXIT_X:.1f}"'
+        if exit_attr not in text:
+            raise RuntimeError(f"{nodes}: no node {exit_attr}")
+        nodes = Path(tmp).with_suffix(".nod.xml")
+        nodes.write_text(text.replace(exit_attr, f'id="exit" x="{float(exit_x):.1f}"'))
     cmd = [
         netconvert_binary(),
-        "--node-files", str(NET_DIR / f"highway{lanes}.nod.xml"),
+        "--node-files", str(nodes),
         "--edge-files", str(NET_DIR / f"highway{lanes}.edg.xml"),
         "--type-files", str(NET_DIR / "highway.typ.xml"),
         "--offset.disable-normalization",
@@ -80,8 +90,9 @@ def build(lanes: int, out: Path) -> Path:
     except subprocess.CalledProcessError as exc:
         raise RuntimeError(f"netconvert failed for {lanes} lanes:\n{exc.stderr}") from exc
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for leftover in (tmp, Path(tmp).with_suffix(".nod.xml")):
+            if os.path.exists(leftover):
+                os.unlink(leftover)
     return out
 
 
