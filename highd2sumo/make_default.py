@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import scenarios
+import sumo_net
 from highd2sumo.atomic import atomic_file
 from highd2sumo.errors import HighDFormatError, ScenarioError
 from highd2sumo.schema import recording_files
@@ -38,6 +39,9 @@ def missing_recordings(cfg: ScenarioConfig) -> list[int]:
 STAMP = "synth.json"
 """Settings and generator fingerprint of a generated synthetic dataset (in its HighD root)."""
 _GENERATOR_SOURCES = ("synth.py", "writer.py", "picture.py")
+_ROAD_SOURCES = ("__init__.py", "highway.typ.xml", "highway2.nod.xml", "highway2.edg.xml",
+                 "highway3.nod.xml", "highway3.edg.xml")
+"""sumo_net's files the generator's road is built from (synth.road)."""
 
 
 def synth_stamp(cfg: ScenarioConfig) -> dict:
@@ -46,6 +50,8 @@ def synth_stamp(cfg: ScenarioConfig) -> dict:
     h = hashlib.sha256()
     for name in _GENERATOR_SOURCES:
         h.update((Path(__file__).parent / name).read_bytes())
+    for name in _ROAD_SOURCES:
+        h.update((sumo_net.NET_DIR / name).read_bytes())
     return {
         "recordings": cfg.synth.recordings,
         "minutes": cfg.synth.minutes,

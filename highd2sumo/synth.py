@@ -1,9 +1,10 @@
 """Synthetic HighD recordings from a SUMO microsimulation (``highd2sumo synth``).
 
 Each recording simulates the two carriageways as two independent one-way runs
-of the committed ``sumo_net`` highway (libsumo, step 0.04 s = HighD's 25 Hz).
-Traffic enters at x = -1000 m and is observed only after a warm-up, on the
-stretch x in [0, L] (L about 420 m), so what is recorded is steady flow. A
+of ``sumo_net``'s highway cross-section, its road extended to x = ROAD_EXIT_X
+(libsumo, step 0.04 s = HighD's 25 Hz). Traffic enters at x = -1000 m and is
+observed only after a warm-up, on the stretch x in [0, L] (L about 420 m), so
+what is recorded is steady flow on an open motorway. A
 vehicle is recorded in every frame its whole body is inside the stretch. The
 positions are mapped into HighD's image frame: direction 2 is the lower
 carriageway driving +x, direction 1 the upper one driving -x (mirrored), y
@@ -15,9 +16,11 @@ Traffic (see docs/synthetic.md for the published HighD figures it aims at):
 cars and trucks with HighD-like sizes and desired speeds, trucks mostly
 entering on the right lane, heterogeneous drivers in their own vTypes: IDM car
 following (acceleration exponent 8, log-normal desired time headways around
-0.9 s for cars, so that followers sit at HighD's ~1 s gaps with a tail of
+0.8 s for cars, so that followers sit at HighD's ~1 s gaps with a tail of
 tailgaters), LC2013 lane changing with per-driver assertiveness (the gaps
-accepted in front of a new follower), speed gain and keep-right, gradual lane
+accepted in front of a new follower), speed gain and a German keep-right rule
+(drivers move back right once they can keep their speed there for 10-30 s, so
+the left lane's share grows with flow), gradual lane
 changes (``--lanechange.duration`` with a per-vehicle lateral speed: durations
 around a per-carriageway median of 4.5-5.5 s, smoothed at start and end), a
 drift towards the line before the move for a share of drivers, a small
@@ -73,25 +76,45 @@ DRIFT_LEAD_TIME = (1.0, 3.0)
 """Range (s) of how long before the lateral move the drift starts."""
 DRIFT_MARGIN = 0.15
 """The drift stops this far (m) inside the lane line (box edge, with the driver's wander)."""
-CAR_SPEED_FREE = (41.0, 5.5)
+CAR_SPEED_FREE = (39.0, 5.5)
 """Cars' desired speed without a limit (m/s): mean, standard deviation."""
-CAR_SPEED_LIMITED = (1.08, 0.08)
+CAR_SPEED_LIMITED = (1.05, 0.08)
 """Cars' desired speed with a limit, as factors of the limit: mean, standard deviation."""
 IDM_DELTA = 8.0
 """IDM acceleration exponent (SUMO's default 4). With 4 a driver following a leader a
 little slower than its own desired speed keeps a gap far above ``tau`` (the free-road
 term (v/v0)^delta still brakes it); 8 keeps followers near their desired headway."""
-CAR_TAU = (0.9, 0.4, 0.25)
+CAR_TAU = (0.8, 0.4, 0.25)
 """Cars' desired time headway tau (s): median, log-normal sigma, lower clip (upper 3 s)."""
 TRUCK_TAU = (1.7, 0.13, 0.6)
 """Trucks' tau: median, log-normal sigma, lower clip."""
 CAR_ASSERTIVE = (1.0, 10.0)
 """Cars' LC2013 lcAssertive range (uniform): the follower's secure gap a driver accepts is
 divided by it. Trucks 1."""
-CAR_SPEED_GAIN = (0.8, 2.5)
+CAR_SPEED_GAIN = (0.1, 0.6)
 """Cars' LC2013 lcSpeedGain range (uniform). Trucks 0.1-0.6."""
-CAR_KEEP_RIGHT = (0.2, 0.9)
+CAR_KEEP_RIGHT = (2.0, 6.0)
 """Cars' LC2013 lcKeepRight range (uniform). Trucks 2-4."""
+CAR_KEEP_RIGHT_ACCEPTANCE: tuple[float, float] | None = (10.0, 30.0)
+"""Cars' LC2013 lcKeepRightAcceptanceTime range (s, uniform): how long a driver must be able to
+keep its speed in the lane to the right before it moves back. None: SUMO's default, 7 s per m/s of
+speed (about 4 minutes at motorway speed), which keeps drivers in the passing lanes."""
+TRUCK_KEEP_RIGHT_ACCEPTANCE: tuple[float, float] | None = (2.0, 10.0)
+"""Trucks' lcKeepRightAcceptanceTime range (s, uniform); None: SUMO's default."""
+CAR_SPEED_GAIN_REMAIN = (60.0, 120.0)
+"""Cars' LC2013 lcSpeedGainRemainTime range (s, uniform): a change for speed is made only if
+the gain can be kept at least this long (SUMO's default 20 s)."""
+TRUCK_SPEED_GAIN_REMAIN = (30.0, 90.0)
+"""Trucks' lcSpeedGainRemainTime range (s, uniform)."""
+EXTRA_LC: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
+"""Further LC2013 attributes drawn uniformly per driver: name -> (cars' range, trucks' range).
+Empty by default; benchmarks/lane_usage.py sets it to measure a lever."""
+ROAD_EXIT_X = 2000.0
+"""x (m) where the generator's road ends (the env's road ends at sumo_net.EXIT_X = 600 m).
+LC2013 weighs a lane change against the road left ahead (keep-right needs room to drive at the
+desired speed, a change for speed must pay off for lcSpeedGainRemainTime): a road that ends
+180 m after the stretch suppresses both inside it. Measured: 2000 and 3000 m give the same lane
+shares (docs/synthetic.md)."""
 _WEEKDAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 
 
@@ -245,6 +268,16 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
     speed_gain = np.where(truck, rng.uniform(0.1, 0.6, n), rng.uniform(*CAR_SPEED_GAIN, n))
     assertive = np.where(truck, 1.0, rng.uniform(*CAR_ASSERTIVE, n))
     keep_right = np.where(truck, rng.uniform(2.0, 4.0, n), rng.uniform(*CAR_KEEP_RIGHT, n))
+    optional = {}
+    if CAR_KEEP_RIGHT_ACCEPTANCE is not None or TRUCK_KEEP_RIGHT_ACCEPTANCE is not None:
+        # -1 is SUMO's default (speed-scaled acceptance) for a class without a range
+        car_v = rng.uniform(*CAR_KEEP_RIGHT_ACCEPTANCE, n) if CAR_KEEP_RIGHT_ACCEPTANCE else np.full(n, -1.0)
+        trk_v = rng.uniform(*TRUCK_KEEP_RIGHT_ACCEPTANCE, n) if TRUCK_KEEP_RIGHT_ACCEPTANCE else np.full(n, -1.0)
+        optional["lcKeepRightAcceptanceTime"] = (np.where(truck, trk_v, car_v), 2)
+    remain = np.where(truck, rng.uniform(*TRUCK_SPEED_GAIN_REMAIN, n), rng.uniform(*CAR_SPEED_GAIN_REMAIN, n))
+    optional["lcSpeedGainRemainTime"] = (remain, 1)
+    for name, (car_range, truck_range) in EXTRA_LC.items():
+        optional[name] = (np.where(truck, rng.uniform(*truck_range, n), rng.uniform(*car_range, n)), 3)
     # lane-change duration per vehicle: log-normal around the carriageway's median, trucks slower
     lc_time = cw.lc_duration * np.exp(rng.normal(0.0, 0.22, n)) * np.where(truck, 1.15, 1.0)
     lc_time = np.clip(lc_time, LC_DURATION_FLOOR + 0.2, 9.0)
@@ -255,6 +288,7 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
         "length": (length, 2), "width": (width, 2), "maxSpeed": (v0, 2), "accel": (accel, 2),
         "decel": (decel, 2), "tau": (tau, 2), "maxSpeedLat": (sumo_net.LANE_WIDTH / lc_time, 3),
         "lcSpeedGain": (speed_gain, 2), "lcKeepRight": (keep_right, 2), "lcAssertive": (assertive, 2),
+        **optional,
     }  # fmt: skip
     return {
         "depart": depart,
@@ -308,7 +342,14 @@ def _routes_xml(dem: dict) -> str:
 # --------------------------------------------------------------------------- simulation
 
 
-def _simulate(plan: RecordingPlan, cw: Carriageway, routes: Path) -> dict[str, np.ndarray]:
+def road(lanes: int, folder: Path) -> Path:
+    """The generator's road: ``sumo_net``'s cross-section, ending at ROAD_EXIT_X."""
+    if ROAD_EXIT_X == sumo_net.EXIT_X:
+        return sumo_net.net_path(lanes)
+    return sumo_net.build(lanes, Path(folder) / f"road{lanes}.net.xml", exit_x=ROAD_EXIT_X)
+
+
+def _simulate(plan: RecordingPlan, cw: Carriageway, routes: Path, net: Path) -> dict[str, np.ndarray]:
     """Run one carriageway; return one row per vehicle and step near the stretch."""
     import libsumo
     import sumo
@@ -318,7 +359,7 @@ def _simulate(plan: RecordingPlan, cw: Carriageway, routes: Path) -> dict[str, n
     n_warm = int(round(WARMUP / STEP))
     n_rec = int(round(plan.minutes * 60.0 / STEP))
     cmd = [
-        binary, "-n", str(sumo_net.net_path(plan.lanes)), "-r", str(routes),
+        binary, "-n", str(net), "-r", str(routes),
         "--step-length", f"{STEP}", "--seed", str(cw.sumo_seed),
         "--lanechange.duration", f"{LC_DURATION_FLOOR}",
         "--no-step-log", "--no-warnings", "--duration-log.disable",
@@ -504,11 +545,12 @@ def simulate_recording(plan: RecordingPlan, progress: tqdm | None = None):
     seconds = WARMUP + plan.minutes * 60.0
     parts = []
     with tempfile.TemporaryDirectory(prefix="highd2sumo-synth-") as tmp:
+        net = road(plan.lanes, Path(tmp))
         for cw in plan.carriageways:
             dem = _demand(rng, cw, plan.speed_limit, plan.lanes, seconds)
             routes = Path(tmp) / f"d{cw.direction}.rou.xml"
             routes.write_text(_routes_xml(dem))
-            sim = _simulate(plan, cw, routes)
+            sim = _simulate(plan, cw, routes, net)
             parts.append(_to_image_frame(plan, cw, sim, dem, rng))
             if progress is not None:
                 progress.update(1)
