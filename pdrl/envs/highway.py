@@ -28,7 +28,17 @@ truncated at ``time_limit`` or when the recording ends.
 
 info: collision, at_fault (None without collision), cause, other_id, end (goal | collision |
 time_limit | recording_end | None), recording, direction, scenario, ego_id, time (s since
-start), distance (m), mean_speed (m/s), lane_changes, action_ignored, action_mask.
+start), distance (m), mean_speed (m/s), lane_changes, action_ignored, action_mask; and the
+episode's safety measures so far (pdrl.sim.safety, measured after every 0.04 s step; docs/evaluation.md):
+ttc_min (s, smallest time to collision at constant speeds, bumper to bumper, to the IDM's leader and,
+during the ego's lane changes, to the target lane's leader and of its follower to the ego; inf when
+nothing ever closed in), tet_1_5 and tet_3 (s with that TTC <= 1.5 s / 3 s), tit_3 (s^2, the
+integral of 3 s - TTC while below), lane_changes_unsafe (lane changes during which the new
+follower's DRAC exceeded 3.4 m/s^2 or a new neighbour's time headway fell below 0.5 s),
+lane_change_drac_max (m/s^2) and lane_change_thw_min (s) of those changes, hard_brakes (episodes of
+ego deceleration beyond b_safe 4 m/s^2), decel_max (m/s^2), at_fault_nuplan (nuPlan's at-fault
+rule; None without collision) and cause_nuplan (its collision type: stopped_ego, stopped_track,
+active_rear, active_front, active_lateral).
 """
 
 from __future__ import annotations
@@ -326,7 +336,7 @@ class HighwayEnv(Env[Obs, Action]):
 
     def _info(self) -> dict[str, Any]:
         w = self.live_world()
-        c = w.contact
+        c, sm = w.contact, w.safety
         elapsed = w.time - w.start_time
         dist = w.x - w.x_start
         return {
@@ -345,6 +355,17 @@ class HighwayEnv(Env[Obs, Action]):
             "speed": w.v,
             "lane": w.lane,
             "lane_changes": w.lane_changes,
+            "lane_changes_unsafe": sm.unsafe,
+            "lane_change_drac_max": sm.drac_max,
+            "lane_change_thw_min": sm.thw_min,
+            "ttc_min": sm.ttc_min,
+            "tet_1_5": sm.tet_low,
+            "tet_3": sm.tet_high,
+            "tit_3": sm.tit,
+            "hard_brakes": sm.hard_brakes,
+            "decel_max": sm.decel_max,
+            "at_fault_nuplan": None if c is None else c.at_fault_nuplan,
+            "cause_nuplan": None if c is None else c.nuplan_type,
             "action_ignored": self._last_ignored,
             "action_mask": self.action_masks(),
         }

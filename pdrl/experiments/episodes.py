@@ -24,6 +24,9 @@ class Column:
     dtype: str
     """pandas dtype: "str", "int64", "float64" or "bool"."""
     doc: str
+    default: Any = None
+    """The value :func:`episodes_frame` gives a row that lacks the column (None: no default, the row
+    must have it; float columns are NaN where missing)."""
 
 
 COLUMNS: tuple[Column, ...] = (
@@ -51,6 +54,20 @@ COLUMNS: tuple[Column, ...] = (
     Column("lane_changes", "int64", "lane changes the ego started"),
     Column("return", "float64", "undiscounted sum of rewards"),
     Column("decisions", "int64", "env steps (decisions) of the episode"),
+    # safety measures (pdrl.sim.safety, every 0.04 s step; docs/evaluation.md)
+    Column("fault_nuplan", "str", 'the collision\'s fault by nuPlan\'s rule: ego, other, unknown, or "" without '
+           "a collision", default=""),
+    Column("cause_nuplan", "str", "nuPlan's collision type: stopped_ego, stopped_track, active_rear, active_front, "
+           'active_lateral, or ""', default=""),
+    Column("ttc_min_s", "float64", "smallest time to collision (s; inf: nothing ever closed in)"),
+    Column("tet_1_5_s", "float64", "time exposed to TTC <= 1.5 s (s)"),
+    Column("tet_3_s", "float64", "time exposed to TTC <= 3 s (s)"),
+    Column("tit_3_s2", "float64", "time integrated TTC below 3 s (s^2)"),
+    Column("lane_changes_unsafe", "int64", "lane changes with a new follower's DRAC > 3.4 m/s^2 or a new "
+           "neighbour's headway < 0.5 s", default=0),
+    Column("hard_brakes", "int64", "ego decelerations beyond b_safe = 4 m/s^2 (consecutive steps count once)",
+           default=0),
+    Column("decel_max_mps2", "float64", "largest ego deceleration (m/s^2)"),
 )
 EPISODE_COLUMNS = [c.name for c in COLUMNS]
 """Columns of the per-episode file, in order."""
@@ -86,6 +103,8 @@ def outcome(info: Mapping[str, Any], terminated: bool, truncated: bool) -> dict[
     else:
         result = "success" if terminated and not truncated else "timeout"
         fault = ""
+    nuplan = info.get("at_fault_nuplan")
+    fault_nuplan = ("unknown" if nuplan is None else "ego" if bool(nuplan) else "other") if collision else ""
     return {
         "result": result,
         "collision": collision,
@@ -95,6 +114,15 @@ def outcome(info: Mapping[str, Any], terminated: bool, truncated: bool) -> dict[
         "duration_s": _num(info, "time"),
         "mean_speed_mps": _num(info, "mean_speed"),
         "lane_changes": int(_num(info, "lane_changes", default=0.0)),
+        "fault_nuplan": fault_nuplan,
+        "cause_nuplan": str(info.get("cause_nuplan") or "") if collision else "",
+        "ttc_min_s": _num(info, "ttc_min"),
+        "tet_1_5_s": _num(info, "tet_1_5"),
+        "tet_3_s": _num(info, "tet_3"),
+        "tit_3_s2": _num(info, "tit_3"),
+        "lane_changes_unsafe": int(_num(info, "lane_changes_unsafe", default=0.0)),
+        "hard_brakes": int(_num(info, "hard_brakes", default=0.0)),
+        "decel_max_mps2": _num(info, "decel_max"),
     }
 
 
@@ -106,6 +134,13 @@ def _num(info: Mapping[str, Any], key: str, default: float = math.nan) -> float:
 def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
     """The per-episode table with its documented columns and types, in a canonical order."""
     df = pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+    for c in COLUMNS:  # rows made without a later column (hand-made rows, an env without the measures)
+        if c.default is not None and len(df):
+            missing = df[c.name].isna()
+            if missing.any():
+                df[c.name] = df[c.name].astype(object).where(~missing, c.default)
+    if len(df):  # a collision without nuPlan's verdict: unknown
+        df.loc[(df["fault_nuplan"] == "") & df["collision"].astype(bool), "fault_nuplan"] = "unknown"
     df = df.astype({c.name: c.dtype for c in COLUMNS if c.dtype != "str"})
     for c in COLUMNS:
         if c.dtype == "str":

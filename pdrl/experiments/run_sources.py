@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from pdrl.experiments.episodes import read_episodes
-from pdrl.experiments.tables import METRICS, PROPORTIONS, RUN_KEYS, run_metrics, sort_runs
+from pdrl.experiments.tables import METRICS, PROPORTIONS, RUN_KEYS, SAFETY_COLUMNS, run_metrics, sort_runs
 
 RUNS_CSV = "runs.csv"
 PAGE_JSON = "page.json"
@@ -70,6 +70,9 @@ def read_run_table(path: str | Path) -> pd.DataFrame:
         df = pd.read_csv(path, dtype={c: str for c in _TEXT})
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise ValueError(f"{path}: not a readable run table ({exc})") from exc
+    for c in SAFETY_COLUMNS:  # a page written before the safety measures: they are unknown
+        if c not in df.columns:
+            df[c] = math.nan
     missing = [c for c in RUN_KEYS + _NUMBERS if c not in df.columns]
     if missing:
         raise ValueError(f"{path}: column {missing[0]!r} missing (and {len(missing) - 1} more); expected a run "

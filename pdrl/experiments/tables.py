@@ -3,6 +3,10 @@
 - :func:`run_metrics`: one row per run (or rule-based policy): collisions per 100
   episodes split by fault, success rate (Wilson intervals), mean speed, lane
   changes per km, mean return.
+  Safety measures (pdrl.sim.safety): ego at fault by nuPlan's rule per 100 episodes,
+  episodes whose minimum TTC was at most 1.5 s, TET (1.5 s, 3 s) and TIT (3 s) per km,
+  unsafe lane changes per 100 episodes and as a share of the lane changes (Wilson over the
+  run's lane changes), hard brakes per km.
 - :func:`method_metrics`: one row per method (variant x state x traffic, or policy):
   means over training seeds with 95 % Student t intervals (Wilson from the pooled
   episodes when a method has a single seed).
@@ -26,6 +30,7 @@ from pdrl.agents import canonical_variant, variant_label, variant_names
 from pdrl.envs.config import STATE_MODES, StateMode
 from pdrl.envs.rules import RULES
 from pdrl.experiments.stats import t_interval, wilson_interval
+from pdrl.sim.safety import TTC_LOW
 
 RUN_KEYS = ["kind", "method", "variant", "state", "traffic", "seed", "run"]
 METHOD_KEYS = ["kind", "method", "variant", "state", "traffic"]
@@ -43,11 +48,30 @@ class Metric:
     count: Callable[[pd.DataFrame], int] | None = None
     """For a proportion: how many of the run's episodes count; the value is then that share in %,
     with a Wilson interval per run."""
+    since_safety: bool = False
+    """One of the safety measures (issue 22): a run table written before them lacks its columns,
+    which are then read as NaN (pdrl.experiments.run_sources)."""
+    trials: Callable[[pd.DataFrame], int] | None = None
+    """For a proportion of something other than the run's episodes (its lane changes, the episodes
+    where a measure exists): its number of trials (None: the episodes). Kept per run as
+    ``<name>_trials`` for the pooled interval of :func:`method_metrics`."""
 
 
 def _per_km(g: pd.DataFrame) -> float:
     km = float(g["distance_m"].sum()) / 1000.0
     return float(g["lane_changes"].sum()) / km if km > 0 else math.nan
+
+
+def _sum_per_km(column: str) -> Callable[[pd.DataFrame], float]:
+    """The run's total of ``column`` per km driven (NaN when an episode lacks it)."""
+    def value(g: pd.DataFrame) -> float:
+        km = float(g["distance_m"].sum()) / 1000.0
+        return float(g[column].sum(min_count=len(g))) / km if km > 0 else math.nan
+    return value
+
+
+def _measured(column: str) -> Callable[[pd.DataFrame], int]:
+    return lambda g: int(g[column].notna().sum())
 
 
 METRIC_TABLE: tuple[Metric, ...] = (
@@ -58,12 +82,33 @@ METRIC_TABLE: tuple[Metric, ...] = (
     Metric("mean_speed_mps", "Mean speed (m/s)", value=lambda g: float(g["mean_speed_mps"].mean())),
     Metric("lane_changes_per_km", "Lane changes /km", value=_per_km),
     Metric("return_mean", "Return", value=lambda g: float(g["return"].mean())),
+    # safety measures (pdrl.sim.safety; docs/evaluation.md)
+    Metric("ego_fault_nuplan_per_100", "Ego at fault, nuPlan rule /100", since_safety=True,
+           count=lambda g: int((g["fault_nuplan"] == "ego").sum())),
+    Metric("ttc_1_5_pct", "Min TTC <= 1.5 s %", since_safety=True, count=lambda g: int((g["ttc_min_s"] <= TTC_LOW).sum()),
+           trials=_measured("ttc_min_s")),
+    Metric("tet_1_5_per_km", "TET 1.5 s (s/km)", since_safety=True, value=_sum_per_km("tet_1_5_s")),
+    Metric("tet_3_per_km", "TET 3 s (s/km)", since_safety=True, value=_sum_per_km("tet_3_s")),
+    Metric("tit_3_per_km", "TIT 3 s (s²/km)", since_safety=True, value=_sum_per_km("tit_3_s2")),
+    Metric("unsafe_lane_changes_per_100", "Unsafe lane changes /100", since_safety=True,
+           value=lambda g: 100.0 * float(g["lane_changes_unsafe"].sum()) / len(g)),
+    Metric("unsafe_lane_change_pct", "Unsafe lane changes %", since_safety=True, count=lambda g: int(g["lane_changes_unsafe"].sum()),
+           trials=lambda g: int(g["lane_changes"].sum())),
+    Metric("hard_brakes_per_km", "Hard brakes /km", since_safety=True, value=_sum_per_km("hard_brakes")),
 )
 """Every metric of the tables, in column order: a new metric is one entry here (and, if it needs
 a new per-episode field, a column of :mod:`pdrl.experiments.episodes`)."""
 PROPORTIONS = tuple(m.name for m in METRIC_TABLE if m.count is not None)
 """Per-run metrics that are proportions (in %): Wilson intervals per run."""
+_OF_TRIALS = tuple(m.name for m in METRIC_TABLE if m.trials is not None)
+"""Proportions over something other than the episodes (their trials kept per run)."""
 METRICS = tuple(m.name for m in METRIC_TABLE)
+SAFETY_COLUMNS = tuple(
+    c for m in METRIC_TABLE if m.since_safety
+    for c in (m.name, *((f"{m.name}_low", f"{m.name}_high") if m.count is not None else ()),
+              *((f"{m.name}_trials",) if m.trials is not None else ()))
+)
+"""Run-table columns of the safety measures (absent from pages written before them)."""
 
 
 def _order_key(variant: str, state: str, kind: str) -> tuple:
@@ -94,7 +139,10 @@ def run_metrics(episodes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
         row["collisions"] = int(g["collision"].sum())
         for m in METRIC_TABLE:
             if m.count is not None:
-                iv = wilson_interval(m.count(g), n, confidence)
+                trials = n if m.trials is None else m.trials(g)
+                if m.trials is not None:
+                    row[f"{m.name}_trials"] = trials
+                iv = wilson_interval(m.count(g), trials, confidence)
                 row[m.name], row[f"{m.name}_low"], row[f"{m.name}_high"] = (
                     100 * iv.estimate, 100 * iv.low, 100 * iv.high)
         row["distance_km"] = float(g["distance_m"].sum()) / 1000.0
@@ -141,8 +189,9 @@ def method_metrics(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame
             if n_seeds == 1 and m in PROPORTIONS:
                 lo, hi = float(g[f"{m}_low"].iloc[0]), float(g[f"{m}_high"].iloc[0])
             elif m in PROPORTIONS:
-                hits = int(round(float((g[m] * g["episodes"]).sum()) / 100.0))
-                pooled = wilson_interval(hits, n_episodes, confidence)
+                of = g[f"{m}_trials"] if m in _OF_TRIALS else g["episodes"]
+                hits = int(round(float((g[m] * of).sum()) / 100.0))
+                pooled = wilson_interval(hits, int(of.sum()), confidence)
                 lo = max(0.0, min(lo, 100.0 * pooled.low))
                 hi = min(100.0, max(hi, 100.0 * pooled.high))
             row[m], row[f"{m}_low"], row[f"{m}_high"] = iv.estimate, lo, hi

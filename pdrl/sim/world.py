@@ -5,7 +5,9 @@ ego integrated (Euler, as SUMO does: v += a dt, x += v dt) and its lateral posit
 from the lane-change path; the traffic commanded; the ego placed with setSpeed + moveToXY
 (keepRoute=2, so it can sit between lanes); ``simulationStep``; the new positions read;
 the bounding-box contact check and the next step's leader, both from one comparison of the
-traffic's CMP block with the ego's thresholds. The ego is SUMO vehicle ``"ego"``, so reactive
+traffic's CMP block with the ego's thresholds; then the step's safety measures (pdrl.sim.safety: time to
+collision, headways and DRAC, from the leader already found and, only during a lane change of the ego,
+the target lane's nearest vehicles). The ego is SUMO vehicle ``"ego"``, so reactive
 traffic sees it; Python is the authority on its state. The full state of the others (``o_x``,
 ``o_speed``, ... ) is built only when read (observations, history samples, contacts).
 """
@@ -25,6 +27,7 @@ from pdrl.sim import geometry
 from pdrl.sim.history import EGO_ID, LazyHistory, Snapshot
 from pdrl.sim.idm import IDMParams, idm_accel
 from pdrl.sim.placement import EgoStart
+from pdrl.sim.safety import INF, SafetyMonitor, drac, lane_neighbours, nuplan_collision, thw, ttc
 from pdrl.sim.scenario import Scenario
 from pdrl.sim.session import STEP_LENGTH, Session, SimulationError, SumoAPI, raw_calls
 from pdrl.sim.traffic import ROUTE, TYPES, ReactiveTraffic, ReplayTraffic, define_types, heading
@@ -71,6 +74,11 @@ class Contact:
     """ego_rear_end | ego_lane_change (the ego at fault) | rear_end_by_other | cut_in (another at fault)."""
     at_fault: bool
     time: float
+    nuplan_type: str = ""
+    """nuPlan's collision type (pdrl.sim.safety.nuplan_collision): stopped_ego, stopped_track, active_rear,
+    active_front, active_lateral."""
+    at_fault_nuplan: bool = False
+    """The ego at fault by nuPlan's rule."""
 
 
 EgoState = tuple[float, float, float, float, float, float]
@@ -103,7 +111,11 @@ class World:
         self.api: SumoAPI | None = None
         self._thr = np.zeros(7)
         self._block: np.ndarray | None = None
-        self._lead, self._lead_rear = -1, 0.0
+        self._lead, self._lead_rear, self._lead_speed = -1, 0.0, 0.0
+        self._p = np.zeros((0, 7))
+        """The CMP block of the last scan."""
+        self.safety = SafetyMonitor(DT)
+        """The episode's safety measures (pdrl.sim.safety), updated after every step."""
         self.steps_total = 0
         """Simulation steps run since construction (for benchmarks)."""
 
@@ -128,6 +140,7 @@ class World:
         self.a = 0.0
         self.lc: LaneChange | None = None
         self.lane_changes = 0
+        self.safety.reset()
         self.contact: Contact | None = None
         self._trace: list[tuple[np.ndarray, np.ndarray, float]] = []
         """Per step since frame0: (vehicle indices, CMP block, ego y), to date a contact's lateral overlap."""
@@ -221,7 +234,7 @@ class World:
             raise SimulationError("the SUMO session was closed or taken over by another env: call reset()")
         j, v0, idm = self._lead, self.v, self.idm
         if j >= 0:
-            a = idm_accel(v0, self._lead_rear - self.x, self.traffic.speed_of(j), idm)
+            a = idm_accel(v0, self._lead_rear - self.x, self._lead_speed, idm)
         else:
             a = idm_accel(v0, None, 0.0, idm)
         a = min(max(a, -self.max_decel), idm.a_max)
@@ -244,10 +257,34 @@ class World:
             self._move("ego", "", -1, self.x, self.y, heading(v, self.vy), 2, 100.0)
             self._sim_step()
             self._scan()
+            self._measure(lc)
         except Exception as exc:  # noqa: BLE001
             self._fail("step", exc)
         if (frame - self.frame0) % HISTORY_STEPS == 0:
             self._record()
+
+    def _measure(self, lc: LaneChange | None) -> None:
+        """The step's safety measures (pdrl.sim.safety) from the state after it: the TTC to the IDM's
+        leader and, while lane change ``lc`` (the one under way during the step) runs, to the target
+        lane's leader and of its follower to the ego, with that follower's DRAC and both headways."""
+        x, v = self.x, self.v
+        t = ttc(self._lead_rear - x, v, self._lead_speed) if self._lead >= 0 else INF
+        if lc is not None:
+            p, speed_of = self._p, self.traffic.speed_of
+            lead, behind = lane_neighbours(p, lc.target, x - 0.5 * self.ego_len)
+            drac_f, thw_f, thw_e = 0.0, INF, INF
+            if lead >= 0:
+                gap = -float(p[lead, 3]) - x
+                vl = (self._lead_speed if lead == self._lead else speed_of(lead)) if gap > 0.0 else 0.0
+                t = min(t, ttc(gap, v, vl))
+                thw_e = thw(gap, v)
+            if behind >= 0:
+                gap = x - self.ego_len - float(p[behind, 2])
+                vf = speed_of(behind) if gap > 0.0 else 0.0  # (no gap left: TTC 0, DRAC inf, THW 0)
+                t = min(t, ttc(gap, vf, v))
+                drac_f, thw_f = drac(gap, vf, v), thw(gap, vf)
+            self.safety.lane_change_step(lc.start, drac_f, thw_f, thw_e)
+        self.safety.step(t, self.a)
 
     # ---- contacts and leader -------------------------------------------------------------
     def _scan(self) -> None:
@@ -271,6 +308,7 @@ class World:
         thr[3] = -x
         thr[4] = x - 0.5 * self.ego_len
         self._trace.append((self.o_vidx, p, y))
+        self._p = p
         if not len(p):
             self._lead = -1
             return
@@ -281,7 +319,7 @@ class World:
         neg_rear = p[:, 3]
         j = int(np.where(m, neg_rear, -np.inf).argmax())
         if m[j]:
-            self._lead, self._lead_rear = j, -float(neg_rear[j])
+            self._lead, self._lead_rear, self._lead_speed = j, -float(neg_rear[j]), self.traffic.speed_of(j)
         else:
             self._lead = -1
 
@@ -325,7 +363,10 @@ class World:
             cause, fault = "ego_lane_change", True
         else:
             cause, fault = "cut_in", False
-        return Contact(int(self.scn.ids[self.o_vidx[j]]), cause, fault, self.time)
+        kind, fault_nuplan = nuplan_collision(
+            self.x, self.y, self.ego_len, self.ego_w, self.v, self.vy, self.lanes, float(self.o_x[j]),
+            float(self.o_rear[j]), float(self.o_y[j]), float(self.o_w[j]), float(self.o_speed[j]))
+        return Contact(int(self.scn.ids[self.o_vidx[j]]), cause, fault, self.time, kind, fault_nuplan)
 
     # ---- observation helpers -------------------------------------------------------------
     def neighbours(self, radar: float) -> tuple[np.ndarray, np.ndarray]:
