@@ -5,11 +5,15 @@ writes ``README.md`` (Table II with intervals and the paper's numbers, the diffe
 the paper's question, the agents against the rule-based drivers, the reactive-traffic test), the
 CSV behind each table, and copies of the figures. Only derived numbers: no recording, no trajectory.
 
-Differences between two methods have MOVER intervals (:func:`pdrl.experiments.stats.difference`)
-from each method's own interval (t over training seeds, never narrower than the Wilson interval of
-the pooled test episodes; Wilson over episodes for one seed). A
-difference whose interval excludes 0 is called lower or higher; otherwise "no detectable
-difference" at that number of seeds.
+Differences between two methods come from the runs' event counts
+(:func:`pdrl.experiments.stats.rate_interval`, the arithmetic of
+:func:`pdrl.experiments.stats.grid_comparison`): the binomial variance of the test episodes plus the
+between-seed variance, pooled over each variant's state modes, t quantile with Satterthwaite's
+degrees of freedom; chosen by the coverage test (tests/evaluate/test_coverage.py). A difference whose
+interval excludes 0 is called lower or higher; otherwise "no detectable difference", and its minimum
+detectable difference (80 % power) says what size that statement rules out. Given only the method
+table (no runs), :func:`comparison` and :func:`against_rules` fall back to MOVER intervals from the
+two methods' own intervals (:func:`pdrl.experiments.stats.difference`).
 """
 
 from __future__ import annotations
@@ -30,7 +34,16 @@ from pdrl.agents import variant_label, variant_names
 from pdrl.envs.config import StateMode
 from pdrl.experiments.figures import plot_collisions
 from pdrl.experiments.run_sources import PAGE_JSON, merge_runs, page_record, read_source
-from pdrl.experiments.stats import Interval, difference, mean_difference
+from pdrl.experiments.stats import (
+    Interval,
+    RateCell,
+    difference,
+    interval_mdd,
+    mean_difference,
+    rate_cells,
+    rate_interval,
+    resolution_sentence,
+)
 from pdrl.experiments.tables import _fmt as _f
 from pdrl.experiments.tables import (
     _fmt_ci,
@@ -82,10 +95,46 @@ def _ci(iv: Interval) -> str:
 def _signed(iv: Interval) -> str:
     if math.isnan(iv.estimate):
         return "–"
-    s = f"{iv.estimate:+.2f}"
+
+    def z(x: float) -> float:  # no "-0.00" for a difference that is 0 up to rounding
+        return round(x, 9) + 0.0
+
+    s = f"{z(iv.estimate):+.2f}"
     if not (math.isnan(iv.low) or math.isnan(iv.high)):
-        s += f" [{iv.low:+.2f}, {iv.high:+.2f}]"
+        s += f" [{z(iv.low):+.2f}, {z(iv.high):+.2f}]"
     return s
+
+
+def _scaled(iv: Interval, k: float = 100.0) -> Interval:
+    return Interval(k * iv.estimate, k * iv.low, k * iv.high, iv.n, k * iv.se, iv.df)
+
+
+RateKey = tuple[str, str, str]
+"""(kind, variant, state) of a cell in one traffic."""
+
+
+def rate_table(runs: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100") -> dict[RateKey, RateCell]:
+    """Every cell's per-run event counts of a proportion ``metric`` (in % of its trials: the
+    episodes, or ``<metric>_trials``) in ``traffic``, as :class:`~pdrl.experiments.stats.RateCell`;
+    an agent variant's state modes pool their seed spread."""
+    r = runs[runs["traffic"] == traffic] if len(runs) else runs
+    cells: dict[RateKey, tuple[list[int], list[int]]] = {}
+    if not len(r):
+        return {}
+    trials_col = f"{metric}_trials"
+    for (kind, variant, state), g in r.groupby(["kind", "variant", "state"], sort=False):
+        g = g.sort_values("seed")
+        trials = g[trials_col] if trials_col in g and g[trials_col].notna().all() else g["episodes"]
+        n = [int(x) for x in trials]
+        k = [int(round(float(x) * t / 100.0)) if t else 0 for x, t in zip(g[metric], n, strict=True)]
+        cells[(str(kind), str(variant), str(state))] = (k, n)
+    return rate_cells(cells, group_of=lambda key: key[:2] if key[0] == "agent" else key)
+
+
+def _rate_difference(cells: Mapping[RateKey, RateCell], a: RateKey, b: RateKey) -> Interval:
+    if a not in cells or b not in cells:
+        return Interval(math.nan, math.nan, math.nan, 0)
+    return _scaled(rate_interval([(1.0, cells[a]), (-1.0, cells[b])]))
 
 
 def verdict(d: Interval, lower: str = "lower", higher: str = "higher") -> str:
@@ -125,24 +174,35 @@ class Cells:
         return hit.iloc[0]
 
 
-def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100") -> pd.DataFrame:
+def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100",
+               runs: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table II with the differences: per variant, each state's ``metric`` (collisions per 100, or
-    e.g. ``ego_fault_per_100``) [95 %], the difference to base [95 %] with its verdict, the
-    improvement %, and the paper's row; a last row with the mean over the variants."""
+    e.g. ``ego_fault_per_100``) [95 %], the difference to base [95 %] with its verdict and minimum
+    detectable difference (``_mdd``, 80 % power), the improvement %, and the paper's row; a last row
+    with the mean over the variants. The differences come from the run table ``runs`` (the page
+    passes it); without it, MOVER from the cells' intervals."""
     cells = Cells(meth)
+    rates = rate_table(runs, traffic, metric) if runs is not None else None
     rows = []
     pairs: dict[str, list[tuple[Interval, Interval]]] = {s: [] for s in ("ground_truth", "predicted")}
+    terms: dict[str, list[tuple[RateCell, RateCell]]] = {s: [] for s in ("ground_truth", "predicted")}
     for v in variant_names():
         base = _interval(cells.get(v, "base", traffic), metric)
         row: dict[str, object] = {"variant": v, "label": variant_label(v), "base": base.estimate,
                                   "base_low": base.low, "base_high": base.high, "seeds": base.n}
         for s in ("ground_truth", "predicted"):
             x = _interval(cells.get(v, s, traffic), metric)
-            d = difference(x, base)
+            if rates is None:
+                d = difference(x, base)
+            else:
+                d = _rate_difference(rates, ("agent", v, s), ("agent", v, "base"))
             if not math.isnan(x.estimate) and not math.isnan(base.estimate):
                 pairs[s].append((x, base))
+                if rates is not None:
+                    terms[s].append((rates["agent", v, s], rates["agent", v, "base"]))
             row.update({s: x.estimate, f"{s}_low": x.low, f"{s}_high": x.high,
                         f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
+                        f"{s}_minus_base_mdd": interval_mdd(d),
                         f"{s}_verdict": verdict(d) if not math.isnan(d.estimate) else "–",
                         f"{s}_improvement_pct": _pct(base.estimate, x.estimate)})
         p = PAPER_TABLE2.get(v)
@@ -155,25 +215,40 @@ def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "colli
                                **{c: per[c].mean() for c in ("base", "ground_truth", "predicted")},
                                **{f"paper_{k}": v for k, v in paper.items()}}
     for s in ("ground_truth", "predicted"):
-        d = mean_difference(pairs[s])
+        if rates is None:
+            d = mean_difference(pairs[s])
+        else:
+            k = len(terms[s])
+            d = _scaled(rate_interval([t for x, b in terms[s] for t in ((1.0 / k, x), (-1.0 / k, b))]))
         mean.update({f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
+                     f"{s}_minus_base_mdd": interval_mdd(d),
                      f"{s}_verdict": verdict(d) if pairs[s] else "–",
                      f"{s}_improvement_pct": per[f"{s}_improvement_pct"].mean()})
     rows.append(mean)
     return pd.DataFrame(rows)
 
 
-def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobil") -> pd.DataFrame:
-    """Every agent cell's collisions minus the rule-based driver's, with interval and verdict."""
+def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobil",
+                  runs: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Every agent cell's collisions minus the rule-based driver's, with interval, verdict and minimum
+    detectable difference; from the run table ``runs`` (the page passes it), else MOVER."""
     cells = Cells(meth)
-    r = _interval(cells.rule(rule, traffic))
+    rule_row = cells.rule(rule, traffic)
+    r = _interval(rule_row)
+    rates = rate_table(runs, traffic) if runs is not None else None
     rows = []
     for _, m in meth[(meth["kind"] == "agent") & (meth["traffic"] == traffic)].iterrows():
         a = _interval(m)
-        d = difference(a, r)
+        if rates is None:
+            d = difference(a, r)
+        elif rule_row is None:
+            d = Interval(math.nan, math.nan, math.nan, 0)
+        else:
+            d = _rate_difference(rates, ("agent", str(m["variant"]), str(m["state"])),
+                                 ("rule", rule, str(rule_row["state"])))
         rows.append({"method": method_label(m), "variant": m["variant"], "state": m["state"], "collisions_per_100": a.estimate,
                      "minus_rule": d.estimate, "minus_rule_low": d.low, "minus_rule_high": d.high,
-                     "verdict": verdict(d, "fewer", "more")})
+                     "minus_rule_mdd": interval_mdd(d), "verdict": verdict(d, "fewer", "more")})
     return pd.DataFrame(rows)
 
 
@@ -198,10 +273,31 @@ def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
     return text
 
 
+def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "replay") -> list[str]:
+    """Whether the paper's mean improvements (its Table II: 15.5 % fewer collisions with ground-truth
+    TTLC, 8.2 % with predicted) lie inside what the mean over variants of :func:`comparison` resolves."""
+    mean = cmp[cmp["variant"] == "mean"]
+    if not len(mean):
+        return []
+    m = mean.iloc[0]
+    per = cmp[cmp["variant"] != "mean"]
+    out = []
+    for s, label in (("ground_truth", "Ground-truth TTLC, mean over variants, against the paper's printed mean"),
+                     ("predicted", "Predicted TTLC, mean over variants, against the paper's printed mean")):
+        both = per[per[s].notna() & per["base"].notna()]
+        if not len(both) or pd.isna(m.get(f"paper_{s}_pct", math.nan)):
+            continue
+        base_runs = runs[(runs["kind"] == "agent") & (runs["traffic"] == traffic) & (runs["state"] == "base")
+                         & runs["variant"].isin(list(both["variant"]))]
+        out.append("- " + resolution_sentence(label, -float(m[f"paper_{s}_pct"]) / 100.0, float(both["base"].mean()),
+                                              float(m[f"{s}_minus_base_mdd"]), per_arm=int(base_runs["episodes"].sum())))
+    return out
+
+
 def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
-    head = ("| Variant | Base | Ground-truth TTLC | GT - base | Impr. % | Predicted TTLC | Pred. - base | Impr. % |"
+    head = ("| Variant | Base | Ground-truth TTLC | GT - base | MDD | Impr. % | Predicted TTLC | Pred. - base | MDD | Impr. % |"
             + (" Paper: base / GT (impr. %) / pred. (impr. %) |" if paper else ""))
-    L = [head, "|" + "---|" * (9 if paper else 8)]
+    L = [head, "|" + "---|" * (11 if paper else 10)]
     for _, r in cmp.iterrows():
         dd = {s: Interval(r[f"{s}_minus_base"], r[f"{s}_minus_base_low"], r[f"{s}_minus_base_high"], 0)
               for s in ("ground_truth", "predicted")}
@@ -211,9 +307,10 @@ def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
         else:
             cell = {s: _ci(Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0)) for s in ("base", "ground_truth", "predicted")}
         line = (f"| {'**' + r['label'] + '**' if mean else r['label']} | {cell['base']} | {cell['ground_truth']} | "
-                f"{_signed(dd['ground_truth'])} ({r['ground_truth_verdict']}) | {_f(r['ground_truth_improvement_pct'], 1)} | "
+                f"{_signed(dd['ground_truth'])} ({r['ground_truth_verdict']}) | {_f(r.get('ground_truth_minus_base_mdd', math.nan))} | "
+                f"{_f(r['ground_truth_improvement_pct'], 1)} | "
                 f"{cell['predicted']} | {_signed(dd['predicted'])} ({r['predicted_verdict']}) | "
-                f"{_f(r['predicted_improvement_pct'], 1)} |")
+                f"{_f(r.get('predicted_minus_base_mdd', math.nan))} | {_f(r['predicted_improvement_pct'], 1)} |")
         if paper:
             line += (f" {_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
                      f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)}) |"
@@ -229,7 +326,7 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     record = record or {}
     meth = method_metrics(runs)
     cells = Cells(meth)
-    cmp_replay = comparison(meth, "replay")
+    cmp_replay = comparison(meth, "replay", runs=runs)
     tables = {"comparison": cmp_replay}
     traffics = sorted(set(runs["traffic"]), key=lambda t: (t != "replay", t))
     parts = record.get("sources", [])
@@ -245,15 +342,22 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
         "Collisions per 100 test episodes; [95 % interval]: t over training seeds, widened where needed to "
         "contain the Wilson interval of all the seeds' test episodes pooled (with 2-3 seeds that agree by "
         "chance the t interval alone shrinks to nothing) and kept at or above 0; Wilson over episodes for "
-        "a single seed and for a rule-based driver, which has no seed. Differences: MOVER intervals from the two methods' "
-        "intervals; *lower* / *higher* when the interval excludes 0. The paper's \"collision number\" is a "
-        "mean over 45 test runs of unstated length: compare its improvements, not its absolute numbers.",
+        "a single seed and for a rule-based driver, which has no seed. Differences [95 %]: from the runs' "
+        "collision counts, the binomial variance of the test episodes plus the spread between training seeds "
+        "(pooled over each variant's three state modes), t quantile with Satterthwaite's degrees of freedom; "
+        "this covers the true difference in 95-97.4 % of simulated grids like this one (docs/evaluation.md). "
+        "*lower* / *higher* when the interval excludes 0. MDD: the minimum detectable difference, the true "
+        "difference this comparison would call lower or higher 80 % of the time (two-sided 5 %); a *no "
+        "detectable difference* rules out differences of about that size, not smaller ones. The paper's "
+        "\"collision number\" is a mean over 45 test runs of unstated length: compare its improvements, not "
+        "its absolute numbers.",
         "",
         "## Table II (replay traffic)",
         "",
     ]
     L += _comparison_lines(cmp_replay, paper=True)
-    ego = comparison(meth, "replay", "ego_fault_per_100")
+    L += ["", *resolution_lines(cmp_replay, runs)]
+    ego = comparison(meth, "replay", "ego_fault_per_100", runs=runs)
     tables["comparison_ego_fault"] = ego
     L += ["", "### The collisions the ego caused (ego at fault, per 100)", "",
           "What the intentions could prevent: a lane change into a car that was about to move, or a car "
@@ -268,7 +372,7 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
             for _, m in meth[(meth["kind"] == "rule") & (meth["variant"] == name) & (meth["traffic"] == traffic)].iterrows():
                 L.append(f"| {method_label(m)} | {traffic} | {_ci(_interval(m))} | {_ci(_interval(m, 'ego_fault_per_100'))} | "
                          f"{_ci(_interval(m, 'other_fault_per_100'))} | {_f(m['mean_speed_mps'])} | {_f(m['return_mean'], 3)} |")
-    vs = against_rules(meth, "replay", "mobil")
+    vs = against_rules(meth, "replay", "mobil", runs=runs)
     tables["agents_vs_mobil"] = vs
     if len(vs):
         counts = vs["verdict"].value_counts()
@@ -276,10 +380,11 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
               f"Of {len(vs)} agent cells: {int(counts.get('fewer', 0))} collide less than MOBIL, "
               f"{int(counts.get('more', 0))} more, {int(counts.get('no detectable difference', 0) + counts.get('no interval', 0))} "
               "not distinguishable (95 %).", "",
-              "| Agent | Collisions /100 | minus MOBIL | Verdict |", "|---|---|---|---|"]
+              "| Agent | Collisions /100 | minus MOBIL | MDD | Verdict |", "|---|---|---|---|---|"]
         for _, r in vs.iterrows():
             L.append(f"| {r['method']} | {_f(r['collisions_per_100'])} | "
-                     f"{_signed(Interval(r['minus_rule'], r['minus_rule_low'], r['minus_rule_high'], 0))} | {r['verdict']} |")
+                     f"{_signed(Interval(r['minus_rule'], r['minus_rule_low'], r['minus_rule_high'], 0))} | "
+                     f"{_f(r['minus_rule_mdd'])} | {r['verdict']} |")
     if "reactive" in traffics:
         L += ["", "## Trained on replay, tested on reactive traffic", "",
               "Ground-truth TTLC exists in replay only (the recorded labels describe recorded trajectories), so "
@@ -287,20 +392,27 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
               "| Variant | Base, replay | Base, reactive | reactive - replay | Predicted, replay | Predicted, reactive | reactive - replay |",
               "|---|---|---|---|---|---|---|"]
         rows = []
+        rates = {t: rate_table(runs, t) for t in ("replay", "reactive")}
         for v in variant_names():
             line = [variant_label(v)]
             row: dict[str, object] = {"variant": v}
             for s in ("base", "predicted"):
                 a, b = _interval(cells.get(v, s, "replay")), _interval(cells.get(v, s, "reactive"))
-                d = difference(b, a)
-                line += [_ci(a), _ci(b), f"{_signed(d)} ({verdict(d)})" if not math.isnan(d.estimate) else "–"]
+                key = ("agent", v, s)
+                if key in rates["replay"] and key in rates["reactive"]:
+                    d = _scaled(rate_interval([(1.0, rates["reactive"][key]), (-1.0, rates["replay"][key])]))
+                else:
+                    d = Interval(math.nan, math.nan, math.nan, 0)
+                mdd = interval_mdd(d)
+                line += [_ci(a), _ci(b), f"{_signed(d)} ({verdict(d)}; MDD {_f(mdd)})" if not math.isnan(d.estimate) else "–"]
                 row.update({f"{s}_replay": a.estimate, f"{s}_reactive": b.estimate, f"{s}_reactive_low": b.low,
                             f"{s}_reactive_high": b.high, f"{s}_reactive_minus_replay": d.estimate,
-                            f"{s}_reactive_minus_replay_low": d.low, f"{s}_reactive_minus_replay_high": d.high})
+                            f"{s}_reactive_minus_replay_low": d.low, f"{s}_reactive_minus_replay_high": d.high,
+                            f"{s}_reactive_minus_replay_mdd": mdd})
             rows.append(row)
             L.append("| " + " | ".join(line) + " |")
         tables["reactive"] = pd.DataFrame(rows)
-        vs_r = against_rules(meth, "reactive", "mobil")
+        vs_r = against_rules(meth, "reactive", "mobil", runs=runs)
         if len(vs_r):
             c = vs_r["verdict"].value_counts()
             L += ["", f"Against MOBIL on reactive traffic: of {len(vs_r)} agent cells {int(c.get('fewer', 0))} collide less, "
