@@ -14,6 +14,7 @@ COMMANDS = {
     "render": ("pdrl.envs.render", "write an episode to a GIF, or watch it in sumo-gui (--gui)"),
     "predictor": ("pdrl.predictor.cli", "train / evaluate the lane-change intention and TTLC predictor"),
     "evaluate": ("pdrl.experiments.evaluate", "batch evaluation on the test split"),
+    "publish": ("pdrl.experiments.publish", "trained runs as small folders: weights, config, manifest (no pickles)"),
     "sweep": ("pdrl.experiments.sweep", "train and evaluate a grid of variants x state modes x seeds"),
     "results": ("pdrl.experiments.results", "rebuild the tables and figures from a per-episode file"),
     "report": ("pdrl.experiments.report", "the results page of a sweep, beside the paper's Table II"),

@@ -3,7 +3,10 @@
 - ``PRESETS``: the variant registry (names, switches, labels, aliases); ``AgentConfig``: the
   paper's hyperparameters;
 - ``make_agent(cfg, env, seed=...)``: a configured ``PDRLDQN``;
-- ``PDRLDQN.load(path)``: a saved agent, with its target snapshots and noise state.
+- ``PDRLDQN.load(path)``: a saved agent, with its target snapshots and noise state (it unpickles the
+  zip's ``data``: only for files you wrote yourself);
+- ``pdrl.agents.weights``: a saved policy rebuilt from its config and tensors only, nothing unpickled
+  (what ``pdrl evaluate`` and ``pdrl publish`` load), and the published-agent folder's format.
 """
 
 from pdrl.agents.config import (

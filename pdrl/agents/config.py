@@ -206,19 +206,26 @@ def make_agent(
         exploration_initial_eps=eps0,
         exploration_final_eps=eps1,
         max_grad_norm=r.max_grad_norm,
-        policy_kwargs=dict(
-            net_arch=list(r.net_arch),
-            activation_fn=th.nn.ReLU,
-            optimizer_class=th.optim.Adam,
-            # one fused kernel for the whole Adam step instead of ~8 tensor ops per parameter: about a sixth
-            # of an update on this CPU; the same Adam, rounded differently in the last bit (~3e-8 after 300 steps)
-            optimizer_kwargs=dict(fused=True),
-            dueling=bool(r.dueling),
-            noisy=bool(r.noisy),
-            sigma0=r.sigma0,
-            averaged_k=int(r.averaged_k or 1),
-        ),
+        policy_kwargs=policy_kwargs(r),
         seed=seed,
         device=device,
         verbose=verbose,
+    )
+
+
+def policy_kwargs(cfg: AgentConfig) -> dict[str, Any]:
+    """``PDRLPolicy``'s keyword arguments for ``cfg`` (what ``make_agent`` builds and
+    ``pdrl.agents.weights.build_policy`` rebuilds from a run's config)."""
+    r = cfg.resolved()
+    return dict(
+        net_arch=list(r.net_arch),
+        activation_fn=th.nn.ReLU,
+        optimizer_class=th.optim.Adam,
+        # one fused kernel for the whole Adam step instead of ~8 tensor ops per parameter: about a sixth
+        # of an update on this CPU; the same Adam, rounded differently in the last bit (~3e-8 after 300 steps)
+        optimizer_kwargs=dict(fused=True),
+        dueling=bool(r.dueling),
+        noisy=bool(r.noisy),
+        sigma0=r.sigma0,
+        averaged_k=int(r.averaged_k or 1),
     )

@@ -25,12 +25,13 @@ import numpy as np
 import pandas as pd
 
 from highd2sumo.atomic import atomic_file
+from pdrl.agents.weights import ModelFileError
 from pdrl.envs.config import EGO_PLACEMENTS, STATE_MODES, TRAFFIC_MODES, StateMode, check_modes
 from pdrl.envs.rules import RULES, make_policy
 from pdrl.experiments import partial
 from pdrl.experiments.episodes import EpisodeSpec, episodes_frame, outcome, write_episodes
 from pdrl.experiments.executors import BACKENDS, MAX_RETRIES, WorkerLost, WorkerPool
-from pdrl.experiments.runs import ENV_ID, Policy, RunInfo, load_agent, read_run
+from pdrl.experiments.runs import ENV_ID, Policy, RunInfo, load_agent, load_policy, read_run
 
 MAX_DECISIONS = 100_000
 """Safety net: an episode that has not ended after this many decisions is an error."""
@@ -107,6 +108,10 @@ class EvalConfig:
     progress: bool = True
     retries: int = MAX_RETRIES
     """How often a chunk of episodes whose worker process died runs again on a new worker."""
+    traffic_episodes: tuple[tuple[str, int], ...] = ()
+    """Fewer test episodes in some traffic modes: (traffic, N) plays the first N of the episode list
+    there (the list for N is a prefix of the list for more, so they are the same episodes as the
+    other modes' first N); e.g. every slot in replay and (("reactive", 1000),)."""
     keep: str | None = None
     """Folder of finished episodes (``pdrl.experiments.partial``) shared with other evaluations; None:
     ``OUT/episodes.partial``, removed once this evaluation has written its table. A shared folder is
@@ -133,6 +138,11 @@ class EvalConfig:
             if not self.traffics or bad or len(set(self.traffics)) != len(self.traffics):
                 raise ValueError(f"EvalConfig.traffics: expected distinct traffic modes of {list(TRAFFIC_MODES)}, "
                                  f"got {list(self.traffics)}")
+        caps = [t for t, _ in self.traffic_episodes]
+        if (any(t not in TRAFFIC_MODES for t in caps) or len(set(caps)) != len(caps)
+                or any(int(n) < 1 for _, n in self.traffic_episodes)):
+            raise ValueError(f"EvalConfig.traffic_episodes: expected (traffic, episodes >= 1) pairs of distinct "
+                             f"modes of {list(TRAFFIC_MODES)}, got {list(self.traffic_episodes)}")
         if StateMode(self.state).needs_checkpoint and not self.predictor_checkpoint:
             raise ValueError("EvalConfig.predictor_checkpoint: state 'predicted' needs the TTLC predictor's "
                              "checkpoint (--predictor-checkpoint PATH)")
@@ -205,6 +215,7 @@ def methods_for(run_dirs: Sequence[str | Path], cfg: EvalConfig) -> list[Method]
             split_kwargs[key] = getattr(cfg, key)
     for d in run_dirs:
         run = read_run(d, model=cfg.model)
+        load_policy(run)  # a model file that is malformed or does not fit its config stops everything here
         for traffic in cfg.traffics or (run.traffic,):
             if not StateMode(run.state).works_with(traffic):
                 continue  # ground-truth labels exist in replay only
@@ -345,7 +356,7 @@ def _policy_for(m: Method, env):
             pol = load_agent(RunInfo(
                 run_dir=Path(m.model_path).parent, name=m.run, variant=m.variant, state=m.state,
                 traffic=m.traffic, seed=m.seed, model_path=Path(m.model_path), env_id=m.env_id,
-                env_kwargs=m.env_kwargs))
+                env_kwargs=m.env_kwargs), env.observation_space, env.action_space)
         _POLICY = (key, pol)
     return _POLICY[1]
 
@@ -411,15 +422,16 @@ def run_evaluation(methods: Sequence[Method], specs: Sequence[EpisodeSpec], cfg:
     and episodes already kept there are not played again. A chunk whose worker dies runs again
     on a new worker (``cfg.retries`` times); then a RuntimeError names the method, its run and
     the episode being played, and the finished episodes stay in ``keep_dir``."""
-    specs = list(specs)
+    caps = dict(cfg.traffic_episodes)
+    own = [list(specs)[: caps.get(m.traffic, len(specs))] for m in methods]  # each method's episodes
     folders = {i: partial.method_dir(keep_dir, m) for i, m in enumerate(methods)} if keep_dir else {}
-    kept = {i: partial.load(f, specs) for i, f in folders.items()}
-    missing = [[s for s in specs if s.episode not in kept.get(i, {})] for i in range(len(methods))]
+    kept = {i: partial.load(f, own[i]) for i, f in folders.items()}
+    missing = [[s for s in own[i] if s.episode not in kept.get(i, {})] for i in range(len(methods))]
     n_kept = sum(map(len, kept.values()))
     if n_kept:
         log.warning("kept %d finished episodes from %s; playing the %d missing", n_kept, keep_dir,
                     sum(map(len, missing)))
-    own = pool is None
+    own_pool = pool is None
     pool = pool or WorkerPool(cfg.backend, cfg.workers, cfg.address, cfg.progress, max_retries=cfg.retries)
     try:
         tasks: list[Any] = []
@@ -433,11 +445,11 @@ def run_evaluation(methods: Sequence[Method], specs: Sequence[EpisodeSpec], cfg:
         except WorkerLost as exc:
             raise RuntimeError(_lost_message(tasks[exc.index], exc, keep_dir)) from exc
     finally:
-        if own:
+        if own_pool:
             pool.close()
     fresh = {(i, r["episode"]): r for i, part in zip(owner, parts, strict=True) for r in part}
     rows = [kept[i][s.episode] if s.episode in kept.get(i, {}) else fresh[(i, s.episode)]
-            for i in range(len(methods)) for s in specs]
+            for i in range(len(methods)) for s in own[i]]
     return episodes_frame(rows)
 
 
@@ -497,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100,
                    help="test episodes (ego slots) per method, the same for every method (default 100; "
                         "0 = every slot of the split)")
+    p.add_argument("--traffic-episodes", default=None, metavar="MODE=N,...",
+                   help="fewer episodes in some traffic modes: the first N of the list, e.g. reactive=1000 "
+                        "with --episodes 0 (every slot in replay, 1,000 of them in reactive)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episode list and resets (default 0)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--scenario", default=None,
@@ -533,6 +548,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def parse_traffic_episodes(text: str | None, prog: str = "pdrl evaluate") -> tuple[tuple[str, int], ...]:
+    """``"reactive=1000,replay=500"`` -> (("reactive", 1000), ("replay", 500)); "" or None -> ()."""
+    out = []
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        mode, sep, n = item.partition("=")
+        try:
+            out.append((mode.strip(), int(n)))
+        except ValueError:
+            raise SystemExit(f"{prog}: --traffic-episodes expects MODE=N pairs, got {item!r}") from None
+        if not sep:
+            raise SystemExit(f"{prog}: --traffic-episodes expects MODE=N pairs, got {item!r}")
+    return tuple(out)
+
+
 def _parse_ints(text: str | None) -> tuple[int, ...] | None:
     if text is None or text == "":
         return None
@@ -555,7 +586,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 + ([("ego_placement", args.ego_placement)] if args.ego_placement else []))),
             state=args.state, predictor_checkpoint=args.predictor_checkpoint, progress=not args.no_progress,
             traffics=tuple(t for t in args.traffics.split(",") if t) if args.traffics is not None else None,
-            keep=args.keep,
+            traffic_episodes=parse_traffic_episodes(args.traffic_episodes), keep=args.keep,
         )
         if not args.run_dirs and not rules:
             raise ValueError("nothing to evaluate: give RUN_DIRs or rule-based policies")
@@ -564,6 +595,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         paths = write_results(df, args.out, run_dirs=args.run_dirs if not args.no_figures else None,
                               figures=not args.no_figures)
+    except ModelFileError as exc:  # a refused model or published-agent file: nothing was evaluated
+        print(f"pdrl evaluate: error: {exc}", file=sys.stderr)
+        return 2
     except (FileNotFoundError, ValueError, RuntimeError, KeyError) as exc:
         print(f"pdrl evaluate: {exc}", file=sys.stderr)
         return 2

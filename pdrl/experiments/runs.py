@@ -2,8 +2,12 @@
 training log, and finding the runs of a grid cell.
 
 A run directory holds ``config.json`` (:class:`pdrl.experiments.train.TrainConfig` as a dict),
-``best_model.zip`` / ``final_model.zip`` (:meth:`pdrl.agents.PDRLDQN.load`) and ``episodes.csv``
-(one row per training episode).
+``best_model.zip`` / ``final_model.zip`` (stable-baselines3 zips of ``PDRLDQN.save``) and
+``episodes.csv`` (one row per training episode). A published agent's folder (``pdrl publish``:
+``manifest.json``, ``config.json``, ``model.safetensors``) reads like a run directory.
+
+Loading a model never unpickles anything (:mod:`pdrl.agents.weights`): the policy is rebuilt from
+the run's JSON config and the env's spaces, and only its tensors are read from the file.
 """
 
 from __future__ import annotations
@@ -12,13 +16,28 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
+from gymnasium import spaces
 
-from pdrl.agents import PDRLDQN
-from pdrl.experiments.train import config_from_json
+from pdrl.agents import AgentConfig, PDRLPolicy
+from pdrl.agents.weights import (
+    MANIFEST,
+    WEIGHTS,
+    ModelFileError,
+    build_policy,
+    checked_bytes,
+    describe,
+    load_state,
+    read_manifest,
+    read_safetensors,
+    read_zip_state,
+    sha256_hex,
+    spaces_from_state,
+)
+from pdrl.experiments.train import TrainError, config_from_json
 
 ENV_ID = "pdrl/Highway-v0"
 """The env the runs of ``pdrl train`` drive in."""
@@ -50,29 +69,42 @@ def read_run(run_dir: str | Path, model: str = "best") -> RunInfo:
     """Read a run directory written by ``pdrl train``.
 
     ``model``: "best" (the best validation model, falling back to the final one) or
-    "final". Clear errors name the file and the field that is missing."""
+    "final". Clear errors name the file and the field that is missing.
+
+    A published agent's folder (it has a ``manifest.json``) holds one model, so ``model`` does not
+    apply; its config must have the sha256 the manifest recorded (else a ModelFileError), and the
+    run's name is the manifest's (a renamed folder evaluates as the run it was published from)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist")
     cfg_path = run_dir / RUN_CONFIG
     if not cfg_path.exists():
         raise FileNotFoundError(f"{run_dir}: no run config (looked for {RUN_CONFIG})")
+    manifest = read_manifest(run_dir) if (run_dir / MANIFEST).exists() else None
+    raw = checked_bytes(cfg_path, manifest["config_sha256"]) if manifest is not None else cfg_path.read_bytes()
     try:
-        cfg = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as exc:
+        cfg = json.loads(raw)
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
         raise ValueError(f"{cfg_path}: not valid JSON ({exc})") from None
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"{cfg_path}: not a JSON object")
     flat = flatten_config(cfg)
     missing = [k for k in ("variant", "state", "seed") if k not in flat]
     if missing:
         raise ValueError(f"{cfg_path}: missing field(s) {missing}; expected variant, state, seed")
     if model not in MODEL_FILES:
         raise ValueError(f"model must be one of {sorted(MODEL_FILES)}, got {model!r}")
-    order = ("best", "final") if model == "best" else ("final",)
-    found = [run_dir / MODEL_FILES[kind] for kind in order if (run_dir / MODEL_FILES[kind]).exists()]
-    if not found:
-        looked = [MODEL_FILES[kind] for kind in order]
-        raise FileNotFoundError(f"{run_dir}: no saved model (looked for {', '.join(looked)})")
-    model_path = found[0]
+    if manifest is not None:
+        model_path = run_dir / WEIGHTS
+        if not model_path.exists():
+            raise FileNotFoundError(f"{model_path}: missing (the published agent's weights, see {MANIFEST})")
+    else:
+        order = ("best", "final") if model == "best" else ("final",)
+        found = [run_dir / MODEL_FILES[kind] for kind in order if (run_dir / MODEL_FILES[kind]).exists()]
+        if not found:
+            looked = [MODEL_FILES[kind] for kind in order]
+            raise FileNotFoundError(f"{run_dir}: no saved model (looked for {', '.join(looked)})")
+        model_path = found[0]
     env_kwargs = flat.get("env_kwargs") or {}
     if isinstance(env_kwargs, str):  # TrainConfig keeps the extra env kwargs as a JSON string
         try:
@@ -87,10 +119,11 @@ def read_run(run_dir: str | Path, model: str = "best") -> RunInfo:
         kwargs = _pdrl_env_kwargs(cfg_path)
     kwargs.update(env_kwargs)
     kwargs = {k: _freeze(v) for k, v in kwargs.items()}
-    return RunInfo(
+    name = str(manifest["run"]) if manifest is not None else run_dir.name
+    run = RunInfo(
         run_dir=run_dir,
-        name=run_dir.name,
-        variant=_variant_label(cfg, flat, run_dir),
+        name=name,
+        variant=_variant_label(cfg, flat, name),
         state=str(flat["state"]),
         traffic=str(flat.get("traffic", "replay")),
         seed=int(flat["seed"]),
@@ -98,6 +131,25 @@ def read_run(run_dir: str | Path, model: str = "best") -> RunInfo:
         env_id=env_id,
         env_kwargs=tuple(sorted(kwargs.items())),
     )
+    if manifest is not None:
+        _check_published(run, manifest)
+    return run
+
+
+def _check_published(run: RunInfo, manifest: Mapping[str, Any]) -> None:
+    """The manifest describes the run its config is (variant, state, seed), and the predictor
+    checkpoint the config names is the one the agent was published with, where it recorded one."""
+    where = run.run_dir / MANIFEST
+    for key in ("variant", "state", "seed"):
+        if manifest[key] != getattr(run, key):
+            raise ModelFileError(where, f"says {key} {manifest[key]!r}, its {RUN_CONFIG} {getattr(run, key)!r}")
+    want = manifest.get("predictor_checkpoint_sha256")
+    ckpt = dict(run.env_kwargs).get("predictor_checkpoint")
+    if isinstance(want, str) and ckpt is not None and Path(str(ckpt)).is_file():
+        got = sha256_hex(Path(str(ckpt)).read_bytes())
+        if got != want:
+            raise ModelFileError(ckpt, f"sha256 {got[:16]}... is not that of the predictor checkpoint the agent was "
+                                       f"published with ({want[:16]}..., {where}); refused")
 
 
 def _freeze(value: Any) -> Any:
@@ -107,13 +159,13 @@ def _freeze(value: Any) -> Any:
     return value
 
 
-def _variant_label(cfg: Mapping[str, Any], flat: Mapping[str, Any], run_dir: Path) -> str:
+def _variant_label(cfg: Mapping[str, Any], flat: Mapping[str, Any], run_name: str) -> str:
     """The preset name, or for switches composed by hand (double + duelling ...) the label
     ``pdrl train`` put in the run directory's name (``env__label__state__sN__time``)."""
     raw_agent = cfg.get("agent")
     agent = raw_agent if isinstance(raw_agent, Mapping) else {}
     composed = any(agent.get(k) is not None for k in ("double", "dueling", "noisy", "averaged_k"))
-    parts = run_dir.name.split("__")
+    parts = run_name.split("__")
     if composed and len(parts) >= 3:
         return parts[1]
     return str(flat["variant"])
@@ -132,20 +184,80 @@ def flatten_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
 def _pdrl_env_kwargs(cfg_path: Path) -> dict[str, Any]:
     """The env keywords a ``pdrl train`` run trained with (predictor checkpoint and decision
     period included), from its TrainConfig; split and seed are the evaluation's own."""
-    tc = config_from_json(cfg_path)
+    try:
+        tc = config_from_json(cfg_path)
+    except TrainError as exc:  # its message names the file
+        raise ValueError(str(exc)) from None
     kw = tc.env_kwargs_for("test", 0)
     kw.pop("split")
     kw.pop("seed")
     return kw
 
 
-def load_agent(run: RunInfo) -> Policy:
-    """The run's saved model as a greedy policy (``predict(deterministic=True)``; for Noisy DQN
+def agent_config(run: RunInfo) -> AgentConfig:
+    """The agent section of the run's config, resolved (a ModelFileError naming the config if it is not one)."""
+    cfg_path = run.run_dir / RUN_CONFIG
+    try:
+        return config_from_json(cfg_path).agent.resolved()
+    except TrainError as exc:  # its message names the file
+        raise ModelFileError(cfg_path, str(exc).removeprefix(f"{cfg_path}: ")) from None
+    except ValueError as exc:
+        raise ModelFileError(cfg_path, str(exc)) from None
+
+
+def env_spaces(run: RunInfo) -> tuple[spaces.Space[Any], spaces.Space[Any]] | None:
+    """The observation and action spaces of the run's env, without making it (pdrl envs); None for other envs."""
+    if not run.env_id.startswith("pdrl/"):
+        return None
+    from pdrl.envs import observation
+    from pdrl.envs.config import StateMode
+    from pdrl.envs.highway import ACTIONS
+
+    state = StateMode(dict(run.env_kwargs).get("state", run.state))
+    low, high = observation.bounds(state != StateMode.BASE)
+    return spaces.Box(low, high, dtype=np.float32), spaces.Discrete(len(ACTIONS))
+
+
+def load_policy(run: RunInfo, observation_space: spaces.Space[Any] | None = None,
+                action_space: spaces.Space[Any] | None = None) -> PDRLPolicy:
+    """The run's saved model as a ``PDRLPolicy`` in eval mode, without unpickling anything.
+
+    The policy is built from the run's config (variant switches, network sizes) for the given spaces
+    (default: the run's env's, :func:`env_spaces`, or for other envs the sizes of the network's first
+    and last layers) and gets the file's tensors: an SB3 zip's ``policy.pth`` (``torch.load(weights_only=True)``,
+    every tensor of the policy), or a published agent's ``model.safetensors`` (the online Q-network;
+    its sha256 and size checked against the manifest first). A file that is malformed or does not fit
+    the config is a ModelFileError naming it."""
+    agent = agent_config(run)
+    path = run.model_path
+    if path.suffix == ".safetensors":
+        manifest = read_manifest(run.run_dir)
+        state = read_safetensors(path, checked_bytes(path, manifest["weights_sha256"], manifest["weights_bytes"]))
+        part: Literal["policy", "q_net"] = "q_net"
+    else:
+        state = read_zip_state(path)
+        part = "policy"
+    if observation_space is None or action_space is None:
+        known = env_spaces(run) or spaces_from_state(path, state)
+        observation_space = known[0] if observation_space is None else observation_space
+        action_space = known[1] if action_space is None else action_space
+    try:
+        policy = build_policy(agent, observation_space, action_space)
+    except ValueError as exc:
+        raise ModelFileError(path, f"cannot build its policy ({exc})") from None
+    load_state(policy, state, path, part, describe(agent, observation_space, action_space))
+    return policy
+
+
+def load_agent(run: RunInfo, observation_space: spaces.Space[Any] | None = None,
+               action_space: spaces.Space[Any] | None = None) -> Policy:
+    """The run's saved model as a greedy policy (:func:`load_policy`, then
+    ``predict(deterministic=True)``, as ``PDRLDQN.predict`` does for one observation; for Noisy DQN
     that is the mean weights)."""
-    model = PDRLDQN.load(run.model_path, device="cpu")
+    policy = load_policy(run, observation_space, action_space)
 
     def act(obs: np.ndarray) -> int:
-        action, _ = model.predict(obs, deterministic=True)
+        action, _ = policy.predict(obs, deterministic=True)
         return int(action)
 
     return act

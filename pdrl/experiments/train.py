@@ -448,6 +448,18 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+def cpu_model() -> str | None:
+    """The CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``), None when unknown."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.partition(":")[2].strip() or None
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
 def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
     import torch
 
@@ -459,6 +471,7 @@ def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
+        "cpu_model": cpu_model(),
         "torch_threads": cfg.torch_threads,
         "versions": {d: _version(d) for d in dists},
     }
