@@ -45,7 +45,9 @@ class DemoConfig:
     learning_starts: int | None = None
     """Random decisions before learning starts (None: the agents' default, 1000)."""
     eval_episodes: int = 60
-    """Test episodes per method, the same episodes for every method."""
+    """Test episodes per method, the same episodes for every method; 0: every ego slot of the split."""
+    eval_traffic_episodes: tuple[tuple[str, int], ...] = ()
+    """Fewer test episodes in some traffic modes, (traffic, N): the first N of the list there."""
     rule_based: tuple[str, ...] = ("idm", "mobil", "intention-mobil")
     """Rule-based drivers evaluated beside the agents: keep-lane IDM, MOBIL, and MOBIL reading the
     neighbours' ground-truth intentions (what the information buys a simple driver)."""
@@ -71,8 +73,8 @@ class DemoConfig:
             raise ValueError("DemoConfig: give exactly one of episodes and timesteps")
         if not self.variants or not self.states or not self.seeds:
             raise ValueError("DemoConfig: variants, states and seeds must not be empty")
-        if self.eval_episodes < 1 or self.workers < 1 or self.predictor_minutes <= 0:
-            raise ValueError("DemoConfig: eval_episodes, workers and predictor_minutes must be positive")
+        if self.eval_episodes < 0 or self.workers < 1 or self.predictor_minutes <= 0:
+            raise ValueError("DemoConfig: workers and predictor_minutes must be positive, eval_episodes >= 0")
 
 
 PRESETS: dict[str, DemoConfig] = {
@@ -80,7 +82,8 @@ PRESETS: dict[str, DemoConfig] = {
     "reproduce": DemoConfig(
         seeds=(1, 2, 3),
         episodes=7000,
-        eval_episodes=200,
+        eval_episodes=0,  # every ego slot of the test split (3,883 on the default) in replay
+        eval_traffic_episodes=(("reactive", 1000),),
         runs_dir="runs/reproduce",
         out="results/reproduce",
         report="docs/results",
@@ -157,6 +160,8 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
     ]
     if cfg.eval_keep is not None:
         argv += ["--eval-keep", cfg.eval_keep]
+    if cfg.eval_traffic_episodes:
+        argv += ["--eval-traffic-episodes", ",".join(f"{t}={n}" for t, n in cfg.eval_traffic_episodes)]
     argv += ["--episodes", str(cfg.episodes)] if cfg.episodes is not None else ["--timesteps", str(cfg.timesteps)]
     if cfg.learning_starts is not None:
         argv += ["--set", f"agent.learning_starts={cfg.learning_starts}"]

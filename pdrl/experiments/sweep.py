@@ -30,7 +30,13 @@ from pdrl.agents import AgentConfig, canonical_variant, variant_names
 from pdrl.agents.callbacks import find_checkpoint
 from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode, check_modes
 from pdrl.envs.rules import RULES, rule_name
-from pdrl.experiments.evaluate import RULE_POLICIES, EvalConfig, evaluate_runs, release_env
+from pdrl.experiments.evaluate import (
+    RULE_POLICIES,
+    EvalConfig,
+    evaluate_runs,
+    parse_traffic_episodes,
+    release_env,
+)
 from pdrl.experiments.executors import BACKENDS, WorkerLost, WorkerPool
 from pdrl.experiments.grid_progress import GridProgress, run_progress
 from pdrl.experiments.results import write_results
@@ -360,7 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train every cell anew (default: keep finished runs of the same config found in "
                         "--runs-dir and resume unfinished ones from their checkpoint)")
     p.add_argument("--out", default="results", help="results folder (default results/)")
-    p.add_argument("--eval-episodes", type=int, default=100, help="test episodes per run (default 100)")
+    p.add_argument("--eval-episodes", type=int, default=100,
+                   help="test episodes per run (default 100; 0 = every ego slot of the test split)")
+    p.add_argument("--eval-traffic-episodes", default=None, metavar="MODE=N,...",
+                   help="fewer test episodes in some traffic modes (the first N of the list), e.g. reactive=1000")
     p.add_argument("--eval-seed", type=int, default=0, help="seed of the test episode list (default 0)")
     p.add_argument("--rule-based", default=",".join(RULE_POLICIES),
                    help="rule-based policies evaluated beside the runs, comma-separated, '' for none "
@@ -398,7 +407,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         traffics = args.eval_traffics
         other_traffic = traffics is not None and any(not StateMode(state or "base").works_with(t) for t in traffics)
         reads = state == StateMode.PREDICTED or (state == StateMode.GROUND_TRUTH and other_traffic)
-        eval_cfg = EvalConfig(episodes=args.eval_episodes, seed=args.eval_seed, scenario=args.scenario,
+        eval_cfg = EvalConfig(episodes=args.eval_episodes or None, seed=args.eval_seed, scenario=args.scenario,
+                              traffic_episodes=parse_traffic_episodes(args.eval_traffic_episodes, "pdrl sweep"),
                               rule_based=rules, state=state or StateMode.BASE, traffics=traffics,
                               predictor_checkpoint=args.predictor_checkpoint if reads else None,
                               keep=args.eval_keep)

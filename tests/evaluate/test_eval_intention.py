@@ -107,3 +107,24 @@ def test_runs_tested_in_both_traffic_modes(scenario, checkpoint, trained_runs, p
                                   .reset_index(drop=True), alone.reset_index(drop=True))
     paths = write_results(both, tmp_path / "both", figures=False)
     assert "table2_reactive_md" in paths
+
+
+def test_fewer_episodes_in_one_traffic_mode_are_the_first_of_the_list(scenario, trained_runs, process_pool, tmp_path):
+    """traffic_episodes=(("reactive", 1),): the reactive rows are the first episode of the full
+    evaluation's, the replay rows all of them."""
+    cfg = eval_config(scenario, episodes=3, rule_based=("idm",), traffics=("replay", "reactive"))
+    runs = trained_runs[:1]
+    full = evaluate.evaluate_runs(runs, tmp_path / "full", cfg, pool=process_pool)
+    capped = evaluate.evaluate_runs(runs, tmp_path / "capped",
+                                    evaluate.EvalConfig(**{**vars(cfg), "traffic_episodes": (("reactive", 1),)}),
+                                    pool=process_pool)
+    assert capped.groupby("traffic").size().to_dict() == {"reactive": 2, "replay": 6}  # a run and idm
+    expected = full[(full.traffic == "replay") | (full.episode < 1)]
+    pd.testing.assert_frame_equal(capped.reset_index(drop=True), expected.reset_index(drop=True))
+    with pytest.raises(ValueError, match="traffic_episodes"):
+        evaluate.EvalConfig(traffic_episodes=(("blind", 3),))
+    with pytest.raises(ValueError, match="traffic_episodes"):
+        evaluate.EvalConfig(traffic_episodes=(("reactive", 0),))
+    assert evaluate.parse_traffic_episodes("reactive=1000") == (("reactive", 1000),)
+    with pytest.raises(SystemExit, match="MODE=N"):
+        evaluate.parse_traffic_episodes("reactive")
