@@ -1,5 +1,6 @@
-"""The figures (PNG, Agg backend): collisions per method, and the paper's loss and score curves
-from the runs' training logs."""
+"""The figures (PNG, Agg backend): collisions per method, the forest plot of the results page (does
+an intention state change a measure, against what the paper claims and what the test resolves), and
+the paper's loss and score curves from the runs' training logs."""
 
 from __future__ import annotations
 
@@ -57,6 +58,82 @@ def plot_collisions(meth: pd.DataFrame, path: str | Path) -> Path:
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+FOREST_STATES = (("ground_truth", "Ground-truth TTLC - base"), ("predicted", "Predicted TTLC - base"))
+
+
+def forest_frame(cmp: pd.DataFrame) -> pd.DataFrame:
+    """The numbers :func:`plot_forest` draws, from a comparison table
+    (:func:`pdrl.experiments.report.comparison`): one row per variant and state (ground truth,
+    predicted) whose difference to base exists, then the mean over variants; ``difference``,
+    ``low``, ``high``, ``mdd`` are the table's; ``claimed`` is the paper's printed improvement
+    (``paper_<state>_pct``: for the mean its mean) as a difference at our base rate,
+    -pct / 100 x base (the mean's base: the mean over the variants that enter it, as on the page)."""
+    rows = []
+    per = cmp[cmp["variant"] != "mean"]
+    for _, r in cmp.iterrows():
+        mean = r["variant"] == "mean"
+        for s, _ in FOREST_STATES:
+            d = float(r[f"{s}_minus_base"])
+            if np.isnan(d):
+                continue
+            if mean:
+                have = per[per[f"{s}_minus_base"].notna()]
+                base = float(have["base"].mean()) if len(have) else float("nan")
+            else:
+                base = float(r["base"])
+            pct = float(r.get(f"paper_{s}_pct", float("nan")))
+            rows.append({"variant": r["variant"], "label": r["label"], "state": s, "difference": d,
+                         "low": float(r[f"{s}_minus_base_low"]), "high": float(r[f"{s}_minus_base_high"]),
+                         "mdd": float(r[f"{s}_minus_base_mdd"]), "verdict": r[f"{s}_verdict"], "base": base,
+                         "claimed_relative_pct": -pct, "claimed": -pct / 100.0 * base})
+    return pd.DataFrame(rows, columns=["variant", "label", "state", "difference", "low", "high", "mdd", "verdict",
+                                       "base", "claimed_relative_pct", "claimed"])
+
+
+def plot_forest(frame: pd.DataFrame, path: str | Path, *, unit: str = "collisions per 100 test episodes",
+                title: str = "Collisions: intention state minus base") -> Path:
+    """A forest plot of :func:`forest_frame`: one panel per intention state, one row per variant and
+    the mean over variants; each difference to base with its 95 % interval, the paper's claimed
+    difference (x) and the band the comparison cannot resolve, +/- its MDD around 0 (grey)."""
+    plt = _pyplot()
+    labels = list(dict.fromkeys(frame["label"]))
+    y_of = {label: float(len(labels) - 1 - i) for i, label in enumerate(labels)}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 0.55 * len(labels) + 2.0), sharex=True, sharey=True, squeeze=False)
+    for ax, (s, name) in zip(axes[0], FOREST_STATES, strict=True):
+        f = frame[frame["state"] == s]
+        y = np.array([y_of[label] for label in f["label"]])
+        mean = (f["variant"] == "mean").to_numpy()
+        mdd = np.nan_to_num(f["mdd"].to_numpy(float))
+        ax.barh(y, 2 * mdd, left=-mdd, height=0.7, color="#d5d8dc", label="not resolved: 0 +/- MDD (80 % power)")
+        d = f["difference"].to_numpy(float)
+        err = np.vstack([np.nan_to_num(d - f["low"].to_numpy(float)), np.nan_to_num(f["high"].to_numpy(float) - d)])
+        for sel, marker in ((~mean, "o"), (mean, "D")):
+            if sel.any():
+                ax.errorbar(d[sel], y[sel], xerr=err[:, sel], fmt=marker, color="black", ecolor="black", capsize=3,
+                            markersize=6 if marker == "D" else 5,
+                            label="difference, 95 % interval" if marker == "o" or not (~mean).any() else None)
+        ax.scatter(f["claimed"].to_numpy(float), y, marker="x", color="#c0392b", s=50, zorder=3,
+                   label="the paper's claimed improvement at our base rate")
+        ax.use_sticky_edges = False  # the bands' ends get a margin too
+        ax.axvline(0.0, color="black", linewidth=0.8)
+        if mean.any() and (~mean).any():
+            ax.axhline(float(y[mean].max()) + 0.5, color="#7f8c8d", linewidth=0.6, linestyle="--")
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel(f"difference to base ({unit})", fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0][0].set_yticks(list(y_of.values()), labels)
+    for label in axes[0][0].get_yticklabels():
+        if label.get_text() == "Mean over variants":
+            label.set_fontweight("bold")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    order = sorted(range(len(names)), key=lambda i: (not names[i].startswith("difference"), i))
+    fig.legend([handles[i] for i in order], [names[i] for i in order], loc="lower center", ncol=3, fontsize=8,
+               frameon=False)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return _save(fig, Path(path))
 
 

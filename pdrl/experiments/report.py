@@ -14,6 +14,15 @@ interval excludes 0 is called lower or higher; otherwise "no detectable differen
 detectable difference (80 % power) says what size that statement rules out. Given only the method
 table (no runs), :func:`comparison` and :func:`against_rules` fall back to MOVER intervals from the
 two methods' own intervals (:func:`pdrl.experiments.stats.difference`).
+
+The same question is asked of the measures the ego itself causes (:data:`EGO_MEASURES`: ego-at-fault
+collisions, unsafe lane changes per 100 episodes and as a share of the lane changes, TET below 1.5 s
+and 3 s per km), each with the method its kind of number needs (:func:`family_of`): a count per
+episode that is at most one (binomial), a count that may exceed it (Poisson), a continuous rate per
+run (:func:`pdrl.experiments.stats.value_cells`). A forest plot (``forest.png``;
+:func:`pdrl.experiments.figures.plot_forest`) shows the collision differences against the paper's
+claims and the band the comparison cannot resolve; a second one the ego-caused measure that resolves
+most, where the runs have the safety measures.
 """
 
 from __future__ import annotations
@@ -32,7 +41,7 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.agents import variant_label, variant_names
 from pdrl.envs.config import StateMode
-from pdrl.experiments.figures import plot_collisions
+from pdrl.experiments.figures import forest_frame, plot_collisions, plot_forest
 from pdrl.experiments.run_sources import PAGE_JSON, merge_runs, page_record, read_source
 from pdrl.experiments.stats import (
     Interval,
@@ -43,9 +52,11 @@ from pdrl.experiments.stats import (
     rate_cells,
     rate_interval,
     resolution_sentence,
+    value_cells,
 )
-from pdrl.experiments.tables import _fmt as _f
 from pdrl.experiments.tables import (
+    METRIC_TABLE,
+    PROPORTIONS,
     _fmt_ci,
     method_label,
     method_metrics,
@@ -53,6 +64,7 @@ from pdrl.experiments.tables import (
     table2_by_traffic,
     table2_markdown,
 )
+from pdrl.experiments.tables import _fmt as _f
 from pdrl.experiments.train import git_commit
 
 
@@ -82,6 +94,89 @@ Averaged DQN (12.33 - 9.53) / 12.33 = 22.7 %, printed 29.3 %)."""
 RULE_ROWS = ("idm", "mobil", "intention-mobil")
 
 
+@dataclass(frozen=True)
+class Measure:
+    """An ego-caused measure the page asks the intentions question of (a column of the run table)."""
+
+    key: str
+    """Its table (``comparison_<key>.csv``) and forest plot (``forest_<key>.png``)."""
+    metric: str
+    title: str
+    short: str
+    """Its name in a sentence."""
+    unit: str
+    """The unit of its numbers in a sentence ("per 100": per 100 test episodes)."""
+    axis: str
+    """The unit on a figure's axis."""
+    family: str
+    """"binomial", "poisson" or "value": see :func:`family_of`."""
+    trials: str | None
+    """What its count counts per run ("test episodes", "lane changes"); None: no count (a continuous rate)."""
+    text: str
+    """What it is and how its differences are computed, as the page says it."""
+
+
+_VALUE_TEXT = ("A continuous rate per run, not a count: a difference is that of the cells' means over seeds, each "
+               "cell's variance from its runs' spread (which holds the test episodes' noise and the seeds'), modelled "
+               "as a relative spread pooled over the variant's three state modes (6 degrees of freedom), t quantile "
+               "with Satterthwaite's degrees of freedom; in simulated grids like this one it covers the true "
+               "difference in 94.7-96.1 % (docs/evaluation.md).")
+EGO_MEASURES: tuple[Measure, ...] = (
+    Measure("ego_fault", "ego_fault_per_100", "Ego at fault: collisions per 100 test episodes", "Ego-at-fault collisions",
+            "per 100", "ego-at-fault collisions per 100 test episodes", "binomial", "test episodes",
+            "What the intentions could prevent: a lane change into a car that was about to move, or a car cutting in "
+            "that the ego could have left room for. Rear-ends by blind replayed followers are the others' fault and "
+            "no intention predicts them. Differences as for Table II."),
+    Measure("unsafe_lane_changes", "unsafe_lane_changes_per_100", "Unsafe lane changes per 100 test episodes",
+            "Unsafe lane changes", "per 100", "unsafe lane changes per 100 test episodes", "poisson", "test episodes",
+            "A lane change of the ego during which the new follower's DRAC exceeded 3.4 m/s² or a time headway to or "
+            "from the ego fell below 0.5 s (docs/evaluation.md). An episode can have several, so a run's count is "
+            "not binomial: its within-run variance is Poisson's (m / n), dispersion beyond it (episodes with "
+            "several) shows in the runs' spread and enters the seed variance; otherwise as Table II (covers "
+            "95.1-96.9 % in simulated grids with counts clustered in episodes, docs/evaluation.md)."),
+    Measure("unsafe_lane_change_share", "unsafe_lane_change_pct", "Share of the ego's lane changes that are unsafe (%)",
+            "Unsafe share of lane changes", "% of lane changes", "% of the ego's lane changes", "binomial",
+            "lane changes",
+            "Unsafe lane changes out of the run's lane changes: binomial over its lane changes (each is unsafe or "
+            "not), each run's share weighted alike as in the tables, the seeds' spread as for Table II (covers "
+            "95.1-96.9 % in simulated grids, docs/evaluation.md); a run without a lane change has no share and "
+            "is left out."),
+    Measure("tet_1_5", "tet_1_5_per_km", "Time exposed to a TTC below 1.5 s (TET, s per km)", "TET 1.5 s", "s/km",
+            "s per km", "value", None, _VALUE_TEXT),
+    Measure("tet_3", "tet_3_per_km", "Time exposed to a TTC below 3 s (TET, s per km)", "TET 3 s", "s/km",
+            "s per km", "value", None, _VALUE_TEXT),
+)
+"""The ego-caused measures of the page, in its order."""
+
+POISSON_COUNTS = ("unsafe_lane_changes_per_100",)
+"""Run-table rates per 100 episodes of a count that may exceed one per episode."""
+_SINCE_SAFETY = frozenset(m.name for m in METRIC_TABLE if m.since_safety)
+_SAFETY_MARKER = "tet_3_per_km"
+"""A run has the safety measures where this is not NaN: a run evaluated without them has NaN in its
+float measures, but 0 in its counts (pdrl.experiments.episodes), which alone cannot tell."""
+
+
+def family_of(metric: str) -> str:
+    """How a run-table metric's differences are computed: ``binomial`` for a proportion (a count of at
+    most one per trial: collisions per episode, unsafe lane changes out of lane changes), ``poisson``
+    for a count per 100 episodes that may exceed one per episode (:data:`POISSON_COUNTS`), ``value``
+    for a continuous rate per run (TET per km)."""
+    if metric in PROPORTIONS:
+        return "binomial"
+    return "poisson" if metric in POISSON_COUNTS else "value"
+
+
+def measured(runs: pd.DataFrame, metric: str) -> pd.Series:
+    """The runs that have ``metric``: not NaN, and for a safety measure a run evaluated with them
+    (:data:`_SAFETY_MARKER`)."""
+    if metric not in runs:
+        return pd.Series(False, index=runs.index)
+    ok = runs[metric].notna()
+    if metric in _SINCE_SAFETY:
+        ok &= runs[_SAFETY_MARKER].notna() if _SAFETY_MARKER in runs else False
+    return ok
+
+
 def _interval(row: pd.Series | None, metric: str = "collisions_per_100") -> Interval:
     if row is None:
         return Interval(math.nan, math.nan, math.nan, 0)
@@ -92,17 +187,24 @@ def _ci(iv: Interval) -> str:
     return _fmt_ci(iv.estimate, iv.low, iv.high)
 
 
-def _signed(iv: Interval) -> str:
+def _signed(iv: Interval, digits: int = 2) -> str:
     if math.isnan(iv.estimate):
         return "–"
 
     def z(x: float) -> float:  # no "-0.00" for a difference that is 0 up to rounding
         return round(x, 9) + 0.0
 
-    s = f"{z(iv.estimate):+.2f}"
+    s = f"{z(iv.estimate):+.{digits}f}"
     if not (math.isnan(iv.low) or math.isnan(iv.high)):
-        s += f" [{z(iv.low):+.2f}, {z(iv.high):+.2f}]"
+        s += f" [{z(iv.low):+.{digits}f}, {z(iv.high):+.{digits}f}]"
     return s
+
+
+def _digits(x: float) -> int:
+    """Decimals that show about three significant digits of a small number (2 from 0.1 up)."""
+    if math.isnan(x) or x <= 0 or x >= 0.1:
+        return 2
+    return min(6, 2 - math.floor(math.log10(x)))
 
 
 def _scaled(iv: Interval, k: float = 100.0) -> Interval:
@@ -114,13 +216,21 @@ RateKey = tuple[str, str, str]
 
 
 def rate_table(runs: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100") -> dict[RateKey, RateCell]:
-    """Every cell's per-run event counts of a proportion ``metric`` (in % of its trials: the
-    episodes, or ``<metric>_trials``) in ``traffic``, as :class:`~pdrl.experiments.stats.RateCell`;
-    an agent variant's state modes pool their seed spread."""
-    r = runs[runs["traffic"] == traffic] if len(runs) else runs
-    cells: dict[RateKey, tuple[list[int], list[int]]] = {}
+    """Every cell's runs of ``metric`` in ``traffic``, as :class:`~pdrl.experiments.stats.RateCell`;
+    an agent variant's state modes pool their seed spread. A proportion (in % of its trials: the
+    episodes, or ``<metric>_trials``) or a count per 100 episodes (:data:`POISSON_COUNTS`) enters as
+    its per-run counts, in rates per trial; a continuous metric as its per-run values, in its unit
+    (:func:`family_of`). Runs without the metric (NaN) are left out."""
+    r = runs[(runs["traffic"] == traffic) & measured(runs, metric)] if len(runs) else runs
     if not len(r):
         return {}
+    family = family_of(metric)
+    group = lambda key: key[:2] if key[0] == "agent" else key  # noqa: E731
+    if family == "value":
+        values = {(str(kind), str(variant), str(state)): [float(x) for x in g.sort_values("seed")[metric]]
+                  for (kind, variant, state), g in r.groupby(["kind", "variant", "state"], sort=False)}
+        return value_cells(values, group_of=group)
+    cells: dict[RateKey, tuple[list[int], list[int]]] = {}
     trials_col = f"{metric}_trials"
     for (kind, variant, state), g in r.groupby(["kind", "variant", "state"], sort=False):
         g = g.sort_values("seed")
@@ -128,13 +238,13 @@ def rate_table(runs: pd.DataFrame, traffic: str = "replay", metric: str = "colli
         n = [int(x) for x in trials]
         k = [int(round(float(x) * t / 100.0)) if t else 0 for x, t in zip(g[metric], n, strict=True)]
         cells[(str(kind), str(variant), str(state))] = (k, n)
-    return rate_cells(cells, group_of=lambda key: key[:2] if key[0] == "agent" else key)
+    return rate_cells(cells, group_of=group, variance="poisson" if family == "poisson" else "binomial")
 
 
-def _rate_difference(cells: Mapping[RateKey, RateCell], a: RateKey, b: RateKey) -> Interval:
+def _rate_difference(cells: Mapping[RateKey, RateCell], a: RateKey, b: RateKey, scale: float = 100.0) -> Interval:
     if a not in cells or b not in cells:
         return Interval(math.nan, math.nan, math.nan, 0)
-    return _scaled(rate_interval([(1.0, cells[a]), (-1.0, cells[b])]))
+    return _scaled(rate_interval([(1.0, cells[a]), (-1.0, cells[b])]), scale)
 
 
 def verdict(d: Interval, lower: str = "lower", higher: str = "higher") -> str:
@@ -150,6 +260,10 @@ def verdict(d: Interval, lower: str = "lower", higher: str = "higher") -> str:
 
 def _pct(base: float, x: float) -> float:
     return 100.0 * (base - x) / base if base > 0 and not math.isnan(x) else math.nan
+
+
+def _rel(d: float, base: float) -> float:
+    return 100.0 * d / base if base > 0 and not math.isnan(d) else math.nan
 
 
 class Cells:
@@ -177,12 +291,15 @@ class Cells:
 def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "collisions_per_100",
                runs: pd.DataFrame | None = None) -> pd.DataFrame:
     """Table II with the differences: per variant, each state's ``metric`` (collisions per 100, or
-    e.g. ``ego_fault_per_100``) [95 %], the difference to base [95 %] with its verdict and minimum
-    detectable difference (``_mdd``, 80 % power), the improvement %, and the paper's row; a last row
-    with the mean over the variants. The differences come from the run table ``runs`` (the page
-    passes it); without it, MOVER from the cells' intervals."""
+    e.g. ``ego_fault_per_100``, ``tet_3_per_km``) [95 %], the difference to base [95 %] with its
+    verdict and minimum detectable difference (``_mdd``, 80 % power), the relative difference
+    (``_rel_pct``: 100 (x - base) / base), the improvement %, and the paper's row; a last row with
+    the mean over the variants (its relative difference: the mean difference over the mean of the
+    bases that enter it). The differences come from the run table ``runs`` (the page passes it;
+    :func:`rate_table`, by the metric's :func:`family_of`); without it, MOVER from the cells' intervals."""
     cells = Cells(meth)
     rates = rate_table(runs, traffic, metric) if runs is not None else None
+    scale = 1.0 if family_of(metric) == "value" else 100.0
     rows = []
     pairs: dict[str, list[tuple[Interval, Interval]]] = {s: [] for s in ("ground_truth", "predicted")}
     terms: dict[str, list[tuple[RateCell, RateCell]]] = {s: [] for s in ("ground_truth", "predicted")}
@@ -195,14 +312,14 @@ def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "colli
             if rates is None:
                 d = difference(x, base)
             else:
-                d = _rate_difference(rates, ("agent", v, s), ("agent", v, "base"))
+                d = _rate_difference(rates, ("agent", v, s), ("agent", v, "base"), scale)
             if not math.isnan(x.estimate) and not math.isnan(base.estimate):
                 pairs[s].append((x, base))
                 if rates is not None:
                     terms[s].append((rates["agent", v, s], rates["agent", v, "base"]))
             row.update({s: x.estimate, f"{s}_low": x.low, f"{s}_high": x.high,
                         f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
-                        f"{s}_minus_base_mdd": interval_mdd(d),
+                        f"{s}_minus_base_mdd": interval_mdd(d), f"{s}_minus_base_rel_pct": _rel(d.estimate, base.estimate),
                         f"{s}_verdict": verdict(d) if not math.isnan(d.estimate) else "–",
                         f"{s}_improvement_pct": _pct(base.estimate, x.estimate)})
         p = PAPER_TABLE2.get(v)
@@ -219,9 +336,11 @@ def comparison(meth: pd.DataFrame, traffic: str = "replay", metric: str = "colli
             d = mean_difference(pairs[s])
         else:
             k = len(terms[s])
-            d = _scaled(rate_interval([t for x, b in terms[s] for t in ((1.0 / k, x), (-1.0 / k, b))]))
+            d = _scaled(rate_interval([t for x, b in terms[s] for t in ((1.0 / k, x), (-1.0 / k, b))]), scale)
+        bases = [b.estimate for _, b in pairs[s]]
         mean.update({f"{s}_minus_base": d.estimate, f"{s}_minus_base_low": d.low, f"{s}_minus_base_high": d.high,
                      f"{s}_minus_base_mdd": interval_mdd(d),
+                     f"{s}_minus_base_rel_pct": _rel(d.estimate, sum(bases) / len(bases) if bases else math.nan),
                      f"{s}_verdict": verdict(d) if pairs[s] else "–",
                      f"{s}_improvement_pct": per[f"{s}_improvement_pct"].mean()})
     rows.append(mean)
@@ -273,9 +392,12 @@ def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
     return text
 
 
-def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "replay") -> list[str]:
+def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "replay",
+                     measure: Measure | None = None) -> list[str]:
     """Whether the paper's mean improvements (its Table II: 15.5 % fewer collisions with ground-truth
-    TTLC, 8.2 % with predicted) lie inside what the mean over variants of :func:`comparison` resolves."""
+    TTLC, 8.2 % with predicted) lie inside what the mean over variants of :func:`comparison` resolves.
+    ``measure``: the comparison is of that ego-caused measure, and the paper's relative improvements
+    in collisions are applied to it (its unit; for a count, the episodes or lane changes it needs)."""
     mean = cmp[cmp["variant"] == "mean"]
     if not len(mean):
         return []
@@ -289,34 +411,115 @@ def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "repl
             continue
         base_runs = runs[(runs["kind"] == "agent") & (runs["traffic"] == traffic) & (runs["state"] == "base")
                          & runs["variant"].isin(list(both["variant"]))]
-        out.append("- " + resolution_sentence(label, -float(m[f"paper_{s}_pct"]) / 100.0, float(both["base"].mean()),
-                                              float(m[f"{s}_minus_base_mdd"]), per_arm=int(base_runs["episodes"].sum())))
+        claimed, base = -float(m[f"paper_{s}_pct"]) / 100.0, float(both["base"].mean())
+        mdd = float(m[f"{s}_minus_base_mdd"])
+        if measure is None:
+            out.append("- " + resolution_sentence(label, claimed, base, mdd, per_arm=int(base_runs["episodes"].sum())))
+            continue
+        base_runs = base_runs[measured(base_runs, measure.metric)]
+        trials_col = f"{measure.metric}_trials"
+        per_arm = (None if measure.trials is None else
+                   int(base_runs[trials_col].sum()) if trials_col in base_runs else int(base_runs["episodes"].sum()))
+        state = StateMode(s).label
+        what = (f"{measure.short}, {state[0].lower() + state[1:]} (mean over variants), the paper's mean "
+                "improvement in collisions applied")
+        out.append("- " + resolution_sentence(what, claimed, base, mdd, per_arm=per_arm, unit=measure.unit,
+                                              trials=measure.trials, digits=_digits(base),
+                                              variance="poisson" if measure.family == "poisson" else "binomial"))
     return out
 
 
-def _comparison_lines(cmp: pd.DataFrame, *, paper: bool) -> list[str]:
-    head = ("| Variant | Base | Ground-truth TTLC | GT - base | MDD | Impr. % | Predicted TTLC | Pred. - base | MDD | Impr. % |"
+def _comparison_lines(cmp: pd.DataFrame, *, paper: bool, relative: bool = False, digits: int = 2) -> list[str]:
+    """The Markdown table of :func:`comparison`; ``relative``: the relative difference (x - base) / base
+    in place of the paper's improvement (base - x) / base; ``digits``: decimals of the numbers."""
+    pct = "Rel. %" if relative else "Impr. %"
+    head = (f"| Variant | Base | Ground-truth TTLC | GT - base | MDD | {pct} | Predicted TTLC | Pred. - base | MDD | {pct} |"
             + (" Paper: base / GT (impr. %) / pred. (impr. %) |" if paper else ""))
     L = [head, "|" + "---|" * (11 if paper else 10)]
+
+    def ci(iv: Interval) -> str:
+        if math.isnan(iv.estimate):
+            return "–"
+        if math.isnan(iv.low) or math.isnan(iv.high):
+            return _f(iv.estimate, digits)
+        return f"{_f(iv.estimate, digits)} [{_f(iv.low, digits)}, {_f(iv.high, digits)}]"
+
     for _, r in cmp.iterrows():
         dd = {s: Interval(r[f"{s}_minus_base"], r[f"{s}_minus_base_low"], r[f"{s}_minus_base_high"], 0)
               for s in ("ground_truth", "predicted")}
         mean = r["variant"] == "mean"
         if mean:
-            cell = {s: _f(r[s]) for s in ("base", "ground_truth", "predicted")}
+            cell = {s: _f(r[s], digits) for s in ("base", "ground_truth", "predicted")}
         else:
-            cell = {s: _ci(Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0)) for s in ("base", "ground_truth", "predicted")}
+            cell = {s: ci(Interval(r[s], r[f"{s}_low"], r[f"{s}_high"], 0)) for s in ("base", "ground_truth", "predicted")}
+        rel = {s: r.get(f"{s}_minus_base_rel_pct", math.nan) if relative else r[f"{s}_improvement_pct"]
+               for s in ("ground_truth", "predicted")}
         line = (f"| {'**' + r['label'] + '**' if mean else r['label']} | {cell['base']} | {cell['ground_truth']} | "
-                f"{_signed(dd['ground_truth'])} ({r['ground_truth_verdict']}) | {_f(r.get('ground_truth_minus_base_mdd', math.nan))} | "
-                f"{_f(r['ground_truth_improvement_pct'], 1)} | "
-                f"{cell['predicted']} | {_signed(dd['predicted'])} ({r['predicted_verdict']}) | "
-                f"{_f(r.get('predicted_minus_base_mdd', math.nan))} | {_f(r['predicted_improvement_pct'], 1)} |")
+                f"{_signed(dd['ground_truth'], digits)} ({r['ground_truth_verdict']}) | "
+                f"{_f(r.get('ground_truth_minus_base_mdd', math.nan), digits)} | {_f(rel['ground_truth'], 1)} | "
+                f"{cell['predicted']} | {_signed(dd['predicted'], digits)} ({r['predicted_verdict']}) | "
+                f"{_f(r.get('predicted_minus_base_mdd', math.nan), digits)} | {_f(rel['predicted'], 1)} |")
         if paper:
             line += (f" {_f(r['paper_base'])} / {_f(r['paper_ground_truth'])} ({_f(r['paper_ground_truth_pct'], 1)}) / "
                      f"{_f(r['paper_predicted'])} ({_f(r['paper_predicted_pct'], 1)}) |"
                      if not pd.isna(r.get("paper_base", math.nan)) else " – |")
         L.append(line)
     return L
+
+
+def ego_comparisons(runs: pd.DataFrame, meth: pd.DataFrame | None = None,
+                    traffic: str = "replay") -> tuple[dict[str, pd.DataFrame], list[Measure]]:
+    """:func:`comparison` of each of :data:`EGO_MEASURES` the runs have (``comparison_<key>``), from
+    the agent runs in ``traffic`` that have it (:func:`measured`), and the measures none has."""
+    meth = method_metrics(runs) if meth is None else meth
+    tables: dict[str, pd.DataFrame] = {}
+    missing: list[Measure] = []
+    for m in EGO_MEASURES:
+        have = measured(runs, m.metric)
+        if not (have & (runs["kind"] == "agent") & (runs["traffic"] == traffic)).any():
+            missing.append(m)
+            continue
+        sub = runs if have.all() else runs[have]
+        tables[f"comparison_{m.key}"] = comparison(meth if have.all() else method_metrics(sub), traffic, m.metric, runs=sub)
+    return tables, missing
+
+
+def _resolving(cmp: pd.DataFrame) -> float:
+    """How much of its base rate the mean over variants of a comparison cannot resolve: the mean over
+    the two intention states of MDD / base (smaller resolves more; NaN where it has none)."""
+    mean = cmp[cmp["variant"] == "mean"]
+    if not len(mean):
+        return math.nan
+    base = float(mean["base"].iloc[0])
+    mdds = [float(mean[f"{s}_minus_base_mdd"].iloc[0]) for s in ("ground_truth", "predicted")]
+    mdds = [x for x in mdds if not math.isnan(x)]
+    return sum(mdds) / len(mdds) / base if mdds and base > 0 else math.nan
+
+
+def page_forests(tables: Mapping[str, pd.DataFrame]) -> dict[str, tuple[str, Measure | None]]:
+    """The page's forest plots, file name -> (its comparison table, its measure; None: collisions):
+    ``forest.png`` of Table II's collisions where it has a difference, and, where the runs have the
+    safety measures, ``forest_<key>.png`` of the ego-caused measure whose mean over variants
+    resolves most (:func:`_resolving`: the smallest MDD relative to its base rate)."""
+    out: dict[str, tuple[str, Measure | None]] = {}
+    cmp = tables.get("comparison")
+    if cmp is not None and len(forest_frame(cmp)):
+        out["forest.png"] = ("comparison", None)
+    have = [m for m in EGO_MEASURES if f"comparison_{m.key}" in tables]
+    if any(m.metric in _SINCE_SAFETY for m in have):
+        scored = [(score, i, m) for i, m in enumerate(have)
+                  if not math.isnan(score := _resolving(tables[f"comparison_{m.key}"]))]
+        if scored:
+            best = min(scored, key=lambda t: (t[0], t[1]))[2]
+            if len(forest_frame(tables[f"comparison_{best.key}"])):
+                out[f"forest_{best.key}.png"] = (f"comparison_{best.key}", best)
+    return out
+
+
+_FOREST_TEXT = ("Each row: the difference to base with its 95 % interval (the mean over variants last, a diamond); "
+                "grey: 0 +/- the MDD, the differences this comparison cannot tell from none (80 % power); red x: "
+                "the paper's printed improvement for that variant (for the mean, its mean) as a difference at our "
+                "base rate.")
 
 
 def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None, command: str = "pdrl report",
@@ -357,13 +560,37 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     ]
     L += _comparison_lines(cmp_replay, paper=True)
     L += ["", *resolution_lines(cmp_replay, runs)]
-    ego = comparison(meth, "replay", "ego_fault_per_100", runs=runs)
-    tables["comparison_ego_fault"] = ego
-    L += ["", "### The collisions the ego caused (ego at fault, per 100)", "",
-          "What the intentions could prevent: a lane change into a car that was about to move, or a car "
-          "cutting in that the ego could have left room for. Rear-ends by blind replayed followers are "
-          "the others' fault and no intention predicts them.", ""]
-    L += _comparison_lines(ego, paper=False)
+    ego_tables, missing = ego_comparisons(runs, meth) if len(runs) else ({}, list(EGO_MEASURES))
+    tables.update(ego_tables)
+    forests = page_forests(tables)
+    if "forest.png" in forests:
+        L += ["", "![forest](forest.png)", "", _FOREST_TEXT]
+    agents = runs[(runs["kind"] == "agent") & (runs["traffic"] == "replay")] if len(runs) else runs
+    L += ["", "## What the ego causes: the same question on ego-caused measures (replay traffic)", "",
+          "Collisions also count rear-ends by blind replayed followers, which no intention can prevent. Below, "
+          "ground truth minus base and predicted minus base per variant and their mean over variants for the "
+          "measures the ego itself causes, each difference with its 95 % interval, its MDD (80 % power) and "
+          "the relative difference to base (Rel. %: (x - base) / base; for the mean, the mean difference over "
+          "the mean base), and whether the paper's mean improvements in collisions (15.5 % with ground-truth "
+          "TTLC, 8.2 % with predicted), applied to the measure, lie inside what the mean over variants resolves."]
+    for m in EGO_MEASURES:
+        t = ego_tables.get(f"comparison_{m.key}")
+        if t is None:
+            continue
+        sub = runs[measured(runs, m.metric)]
+        digits = _digits(float(t.loc[t["variant"] == "mean", "base"].iloc[0]))
+        have, of = int(measured(agents, m.metric).sum()), len(agents)
+        L += ["", f"### {m.title}", "", m.text + ("" if have == of else
+              f" From the {have} of {of} agent runs that have it (the others were evaluated before it existed)."), ""]
+        L += _comparison_lines(t, paper=False, relative=True, digits=digits)
+        L += ["", *resolution_lines(t, sub, measure=m)]
+        figure = f"forest_{m.key}.png"
+        if figure in forests:
+            L += ["", f"![forest_{m.key}]({figure})", "",
+                  f"The ego-caused measure that resolves most (smallest MDD relative to its base rate). {_FOREST_TEXT}"]
+    if missing:
+        L += ["", f"Not in these runs: {'; '.join(m.short for m in missing)} (the runs were evaluated before the "
+                  "safety measures existed, so their columns are empty): no table."]
     L += ["", "## Rule-based drivers on the same episodes", "",
           "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
           "|---|---|---|---|---|---|---|"]
@@ -444,7 +671,8 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     curves: dict[str, tuple[Path, str]] = {}
     for src in sources:
         for png in sorted(src.path.glob("*.png")):
-            if png.name != "collisions.png" and png.name not in curves:
+            # collisions.png and the forest plots are redrawn from the merged runs
+            if png.name != "collisions.png" and not png.name.startswith("forest") and png.name not in curves:
                 curves[png.name] = (png, src.curves)
     for name, (png, _) in curves.items():
         if png.resolve() != (out / name).resolve():
@@ -458,6 +686,12 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     meth = tables["methods"]
     if len(meth):
         paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
+    for name, (table, measure) in page_forests(tables).items():
+        frame = forest_frame(tables[table])
+        if measure is None:
+            paths[name] = plot_forest(frame, out / name)
+        else:
+            paths[name] = plot_forest(frame, out / name, unit=measure.axis, title=f"{measure.title}: intention state minus base")
     for name, t in tables.items():
         with atomic_file(out / f"{name}.csv") as fh:
             # runs.csv is a source of later pages (run_sources): kept at full precision

@@ -9,6 +9,10 @@ the differences between methods' event rates that the results page tests.
   spread, pooled over each variant's state modes and floored at zero, with a Satterthwaite t
   quantile. Chosen by the coverage test (tests/evaluate/test_coverage.py; docs/evaluation.md):
   numpy arrays throughout, so that test runs thousands of simulated grids in seconds.
+- ``variance="poisson"`` (:func:`cell_moments`, :func:`grid_comparison`, :func:`rate_cells`): a count
+  that may exceed its trials (unsafe lane changes per episode), Poisson's within-run variance.
+- :func:`value_moments`, :func:`value_grid_comparison`, :func:`value_cells`: the same differences of a
+  continuous per-run measure (TET per km): the runs' spread alone, pooled per variant likewise.
 - :func:`difference`, :func:`mean_difference`: MOVER differences of two intervals (kept for
   callers that have only the intervals; the page no longer uses them where it has the runs).
 - :func:`min_detectable_difference`, :func:`episodes_per_arm`, :func:`resolution_sentence`: what
@@ -238,15 +242,28 @@ class CellMoments:
     """Runs with at least one trial."""
 
 
-def cell_moments(events: Any, trials: Any) -> CellMoments:
+VARIANCES = ("binomial", "poisson")
+"""The within-run variance of a count: ``binomial`` (at most one event per trial: collisions per
+episode, unsafe lane changes out of lane changes), ``poisson`` (any number per trial: unsafe lane
+changes per episode)."""
+
+
+def cell_moments(events: Any, trials: Any, variance: str = "binomial") -> CellMoments:
     """:class:`CellMoments` of cells whose runs lie on the last axis of ``events`` and ``trials``
-    (a run with 0 trials is absent: cells with fewer seeds than others are padded with it)."""
+    (a run with 0 trials is absent: cells with fewer seeds than others are padded with it).
+    ``variance="poisson"``: a count that may exceed its trials (several events per episode); its
+    within-run variance is m / n_i instead of m (1 - m) / n_i (dispersion beyond it, e.g. episodes
+    with several unsafe lane changes, shows in the runs' spread and enters the excess)."""
+    if variance not in VARIANCES:
+        raise ValueError(f"cell_moments: variance must be one of {VARIANCES}, got {variance!r}")
     k = np.asarray(events, dtype=float)
     n = np.asarray(trials, dtype=float)
     if k.shape != n.shape:
         raise ValueError(f"cell_moments: events {k.shape} and trials {n.shape} differ in shape")
-    if (n < 0).any() or (k < 0).any() or (k > n).any():
-        raise ValueError("cell_moments: need 0 <= events <= trials")
+    if (n < 0).any() or (k < 0).any() or (variance == "binomial" and (k > n).any()):
+        raise ValueError("cell_moments: need 0 <= events <= trials" if variance == "binomial"
+                         else "cell_moments: need events >= 0 and trials >= 0")
+    binomial = variance == "binomial"
     present = n > 0
     r = present.sum(-1).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -254,17 +271,36 @@ def cell_moments(events: Any, trials: Any) -> CellMoments:
         m = np.where(r > 0, x.sum(-1) / np.maximum(r, 1.0), np.nan)
         mm = np.nan_to_num(m)[..., None]
         inv_n = np.where(present, 1.0 / np.where(present, n, 1.0), 0.0)
-        pq = mm * (1.0 - mm)
+        pq = mm * (1.0 - mm) if binomial else mm
         # a single run (a rule-based driver, a one-seed cell) or no event at all: the binomial
         # variance at (K + 1/2) / (T + 1), not at a plug-in rate that may be 0 (the coverage test)
         total_k, total_n = k.sum(-1), np.where(present, n, 0.0).sum(-1)
         shrunk = (total_k + 0.5) / (total_n + 1.0)
-        pq_b = np.where((r == 1) | (total_k == 0), shrunk * (1.0 - shrunk), np.nan_to_num(m) * (1.0 - np.nan_to_num(m)))
+        m0 = np.nan_to_num(m)
+        pq_b = np.where((r == 1) | (total_k == 0), shrunk * (1.0 - shrunk) if binomial else shrunk,
+                        m0 * (1.0 - m0) if binomial else m0)
         binom = np.where(r > 0, pq_b * inv_n.sum(-1) / np.maximum(r, 1.0) ** 2, 0.0)
         s2 = np.where(present, (x - mm) ** 2, 0.0).sum(-1) / np.maximum(r - 1.0, 1.0)
         mean_b = (pq * inv_n).sum(-1) / np.maximum(r, 1.0)
     several = r >= 2
     return CellMoments(rate=m, binomial_var=binom, excess=np.where(several, s2 - mean_b, 0.0),
+                       excess_var=np.where(several, 2.0 * s2**2 / (r + 1.0), 0.0), runs=r)
+
+
+def value_moments(values: Any) -> CellMoments:
+    """:class:`CellMoments` of cells of a continuous per-run measure (TET per km: no count, no known
+    within-run variance), the runs on the last axis of ``values`` (NaN: no such run). The whole
+    between-run variance s^2 is the excess (it holds the test episodes' noise and the seeds'
+    spread); ``binomial_var`` is 0."""
+    x = np.asarray(values, dtype=float)
+    present = ~np.isnan(x)
+    r = present.sum(-1).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.where(r > 0, np.where(present, x, 0.0).sum(-1) / np.maximum(r, 1.0), np.nan)
+        s2 = np.where(present, (x - np.nan_to_num(m)[..., None]) ** 2, 0.0).sum(-1) / np.maximum(r - 1.0, 1.0)
+    several = r >= 2
+    zero = np.zeros(r.shape)
+    return CellMoments(rate=m, binomial_var=zero, excess=np.where(several, s2, 0.0),
                        excess_var=np.where(several, 2.0 * s2**2 / (r + 1.0), 0.0), runs=r)
 
 
@@ -348,12 +384,23 @@ class GridComparison:
     """How many variants enter each mean."""
 
 
-def grid_comparison(events: Any, trials: Any, confidence: float = 0.95) -> GridComparison:
+def grid_comparison(events: Any, trials: Any, confidence: float = 0.95, variance: str = "binomial") -> GridComparison:
     """Differences of event rates in a grid of runs shaped like the results page: ``events`` and
     ``trials`` of shape (..., variants, states, runs) (0 trials: no such run), state 0 the reference
     (base). Each variant's seed spread is pooled over its states; see the comment above
-    :class:`CellMoments`. Leading axes are independent grids (the coverage test's repetitions)."""
-    cm = cell_moments(events, trials)
+    :class:`CellMoments`. Leading axes are independent grids (the coverage test's repetitions).
+    ``variance``: the counts' within-run variance (:data:`VARIANCES`)."""
+    return _grid_comparison(cell_moments(events, trials, variance), confidence)
+
+
+def value_grid_comparison(values: Any, confidence: float = 0.95) -> GridComparison:
+    """:func:`grid_comparison` of a continuous per-run measure (``values`` of shape (..., variants,
+    states, runs), NaN: no such run): the cells' between-run variances, modelled as v m^2 with v
+    pooled over each variant's states (:func:`value_moments`), Satterthwaite t."""
+    return _grid_comparison(value_moments(values), confidence)
+
+
+def _grid_comparison(cm: CellMoments, confidence: float) -> GridComparison:
     spread = seed_spread(cm, axis=-1)
     load = spread_loading(cm, spread, axis=-1)
     d = cm.rate[..., 1:] - cm.rate[..., :1]
@@ -387,14 +434,11 @@ class RateCell:
 
 
 def rate_cells(cells: Mapping[Any, tuple[Sequence[int], Sequence[int]]],
-               group_of: Any = lambda key: key) -> dict[Any, RateCell]:
+               group_of: Any = lambda key: key, variance: str = "binomial") -> dict[Any, RateCell]:
     """:class:`RateCell` of each cell ``key -> (events per run, trials per run)``; cells with equal
-    ``group_of(key)`` pool their seed spread (the page: a variant's state modes in one traffic)."""
-    groups: dict[object, list[Any]] = {}
-    for key in cells:
-        groups.setdefault(group_of(key), []).append(key)
-    out: dict[Any, RateCell] = {}
-    for g, keys in groups.items():
+    ``group_of(key)`` pool their seed spread (the page: a variant's state modes in one traffic).
+    ``variance``: the counts' within-run variance (:data:`VARIANCES`)."""
+    def moments(keys: list[Any]) -> CellMoments:
         width = max(len(cells[key][0]) for key in keys)
         ev = np.zeros((len(keys), max(width, 1)))
         tr = np.zeros_like(ev)
@@ -403,7 +447,29 @@ def rate_cells(cells: Mapping[Any, tuple[Sequence[int], Sequence[int]]],
             if len(k) != len(n):
                 raise ValueError(f"rate_cells: cell {key!r} has {len(k)} event counts and {len(n)} trial counts")
             ev[i, :len(k)], tr[i, :len(n)] = k, n
-        cm = cell_moments(ev, tr)
+        return cell_moments(ev, tr, variance)
+    return _rate_cells(cells, group_of, moments)
+
+
+def value_cells(cells: Mapping[Any, Sequence[float]], group_of: Any = lambda key: key) -> dict[Any, RateCell]:
+    """:class:`RateCell` of each cell ``key -> per-run values`` of a continuous measure (NaN values
+    are absent runs), for :func:`rate_interval`; the arithmetic of :func:`value_grid_comparison`."""
+    def moments(keys: list[Any]) -> CellMoments:
+        width = max(len(cells[key]) for key in keys)
+        x = np.full((len(keys), max(width, 1)), np.nan)
+        for i, key in enumerate(keys):
+            x[i, :len(cells[key])] = cells[key]
+        return value_moments(x)
+    return _rate_cells(cells, group_of, moments)
+
+
+def _rate_cells(cells: Mapping[Any, Any], group_of: Any, moments: Any) -> dict[Any, RateCell]:
+    groups: dict[object, list[Any]] = {}
+    for key in cells:
+        groups.setdefault(group_of(key), []).append(key)
+    out: dict[Any, RateCell] = {}
+    for g, keys in groups.items():
+        cm = moments(keys)
         spread = seed_spread(cm, axis=-1)
         load = spread_loading(cm, spread, axis=-1)
         for i, key in enumerate(keys):
@@ -457,36 +523,52 @@ def interval_mdd(iv: Interval, confidence: float = 0.95, power: float = 0.8) -> 
     return iv.half_width * (za + zb) / za
 
 
-def episodes_per_arm(rate1: float, rate2: float, confidence: float = 0.95, power: float = 0.8) -> int:
+def episodes_per_arm(rate1: float, rate2: float, confidence: float = 0.95, power: float = 0.8,
+                     variance: str = "poisson") -> int:
     """Test episodes per arm to detect a change of an event rate ``rate1 -> rate2`` (per episode)
     with a two-sided test at ``1 - confidence`` and ``power``: (z_{1-alpha/2} + z_power)^2
     (rate1 + rate2) / (rate1 - rate2)^2 (Poisson counts; no seed spread, which only adds to it).
-    1.5 -> 1.275 per 100 needs about 43,000 per arm."""
+    1.5 -> 1.275 per 100 needs about 43,000 per arm. ``variance="binomial"``: trials with at most
+    one event each (a share of lane changes), p (1 - p) in place of p."""
     _check_confidence(confidence)
+    if variance not in VARIANCES:
+        raise ValueError(f"episodes_per_arm: variance must be one of {VARIANCES}, got {variance!r}")
     if rate1 == rate2 or rate1 < 0 or rate2 < 0:
         raise ValueError(f"episodes_per_arm: need two different non-negative rates, got {rate1}, {rate2}")
     z = NormalDist().inv_cdf(0.5 + confidence / 2.0) + NormalDist().inv_cdf(power)
-    return math.ceil(z * z * (rate1 + rate2) / (rate1 - rate2) ** 2)
+    var = rate1 + rate2 if variance == "poisson" else rate1 * (1 - rate1) + rate2 * (1 - rate2)
+    return math.ceil(z * z * var / (rate1 - rate2) ** 2)
 
 
 def resolution_sentence(what: str, claimed_relative: float, base: float, mdd: float, *,
                         per_arm: int | None = None, per: float = 100.0, confidence: float = 0.95,
-                        power: float = 0.8) -> str:
+                        power: float = 0.8, unit: str | None = None, trials: str | None = "test episodes",
+                        variance: str = "poisson", digits: int = 2) -> str:
     """Whether a claimed relative effect (``-0.155``: 15.5 % fewer than base) at rate ``base`` (per
     ``per`` episodes) lies inside what a comparison with minimum detectable difference ``mdd``
-    (same unit) resolves; ``per_arm``: the test episodes each side of the comparison has now."""
+    (same unit) resolves; ``per_arm``: the test episodes each side of the comparison has now.
+
+    Other measures: ``unit`` names the unit (default "per 100"); ``trials`` what a count counts
+    (e.g. "lane changes", with ``variance="binomial"`` for a share of them), or None for a
+    continuous measure (TET per km), which has no episode count: the sentence then says how many
+    times the runs detecting it takes, (MDD / claimed)^2 (the standard error shrinks with the root
+    of the runs; a rough figure, the t quantile's degrees of freedom grow too)."""
+    u = unit or f"per {per:g}"
     pct = f"{100 * claimed_relative:+.1f} %"
     if math.isnan(base) or base <= 0:
         return f"{what}: the claimed {pct} cannot be sized here (no event in the base cells)."
     size = abs(claimed_relative) * base
-    head = (f"{what}: the claimed {pct} is {size:.2f} per {per:g} at this base rate ({base:.2f} per {per:g})")
+    head = (f"{what}: the claimed {pct} is {size:.{digits}f} {u} at this base rate ({base:.{digits}f} {u})")
     if math.isnan(mdd):
         return head + "; this comparison has no standard error to size it by (no event on either side)."
     level = f"{100 * power:.0f} % power, two-sided {100 * (1 - confidence):g} %"
-    res = f"the comparison detects differences of {mdd:.2f} per {per:g} ({100 * mdd / base:.0f} % of base) at {level}"
+    res = f"the comparison detects differences of {mdd:.{digits}f} {u} ({100 * mdd / base:.0f} % of base) at {level}"
     if size >= mdd:
         return f"{head}; {res}: the claimed effect lies inside what it resolves."
-    need = episodes_per_arm(base / per, base * (1 + claimed_relative) / per, confidence, power)
+    below = f"{head}; {res}: the claimed effect is below what it resolves, so *no detectable difference* does not contradict it"
+    if trials is None:
+        times = (mdd / size) ** 2
+        return f"{below} (detecting it needs roughly {times:.{1 if times < 10 else 0}f} times the runs per cell here)."
+    need = episodes_per_arm(base / per, base * (1 + claimed_relative) / per, confidence, power, variance)
     now = f", against {per_arm:,} here" if per_arm else ""
-    return (f"{head}; {res}: the claimed effect is below what it resolves, so *no detectable difference* "
-            f"does not contradict it (detecting it needs at least {need:,} test episodes per arm{now}).")
+    return f"{below} (detecting it needs at least {need:,} {trials} per arm{now})."

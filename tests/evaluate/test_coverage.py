@@ -11,6 +11,12 @@ margin); ``pytest -m slow -s tests/evaluate/test_coverage.py`` runs thousands an
 of the page's method beside the method it replaced (t over seeds widened to the pooled Wilson
 interval, MOVER differences) and an rliable-style stratified bootstrap over seeds.
 ``python tests/evaluate/test_coverage.py [REPS]`` prints the same table.
+
+The ego-caused measures of the page have their own simulations, each shaped like its numbers: unsafe
+lane changes per episode (a count that may exceed one per episode, clustered in episodes: negative
+binomial per episode; ``stats.grid_comparison(..., variance="poisson")``), the unsafe share of the
+lane changes (a binomial over a random number of lane changes per run) and TET per km (a continuous
+rate per run: a few episodes with exposure, gamma-distributed; ``stats.value_grid_comparison``).
 """
 
 from __future__ import annotations
@@ -160,6 +166,178 @@ def rule_figures(reps: int, base: np.ndarray, mult: np.ndarray, rule_rate: float
 def margin(count: int, p: float = 0.05, k: float = 2.5) -> float:
     """k binomial standard errors of a share p measured over ``count`` repetitions."""
     return k * math.sqrt(p * (1 - p) / count)
+
+
+# --- the ego-caused measures ----------------------------------------------------------------------
+
+KM = 80.0  # km per run: 200 episodes of 400 m
+EGO_REGIMES: dict[str, dict[str, np.ndarray]] = {
+    # unsafe lane changes per episode
+    "unsafe": {"rare": np.linspace(1.0, 5.0, V) / 100, "frequent": np.linspace(10.0, 50.0, V) / 100},
+    # share of the lane changes that are unsafe
+    "share": {"rare": np.linspace(3.0, 10.0, V) / 100, "frequent": np.linspace(10.0, 40.0, V) / 100},
+    # share of the episodes with any exposure to a low TTC (TET)
+    "tet": {"rare": np.linspace(2.0, 10.0, V) / 100, "frequent": np.linspace(20.0, 60.0, V) / 100},
+}
+NB_SIZE = 0.5  # per-episode negative binomial size of the unsafe count: variance m (1 + 2 m) per episode
+LANE_CHANGES = 1.5  # per episode (the share's trials: Poisson per run)
+TET_SHAPE, TET_SCALE = 0.7, 0.5  # an exposed episode's TET, gamma (s)
+
+
+def simulate_ego(kind: str, rng: np.random.Generator, reps: int, base: np.ndarray, mult: np.ndarray, sigma: float,
+                 n: int = N, sigmas: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """One ego-caused measure's grids, shape (reps, V, S, R), with the run's rate scaled by
+    lognormal(0, sigma) (``sigmas``: one per variant): ``unsafe`` (events, trials = episodes): the
+    sum over n episodes of negative binomial counts of mean base x mult x L; ``share`` (events, trials):
+    Binomial(lane changes ~ Poisson(1.5 n), min(1, rate x L)); ``tet`` (values,): TET per km, B ~
+    Binomial(n, min(1, rate x L)) exposed episodes of gamma(0.7, 0.5 s) each."""
+    lam = base[:, None] * mult[None, :]
+    sig = np.full(V, sigma) if sigmas is None else np.asarray(sigmas, dtype=float)
+    rate = lam[None, :, :, None] * np.exp(sig[None, :, None, None] * rng.standard_normal((reps, V, S, R)))
+    if kind == "unsafe":  # the sum of n iid NB(size, mean m) is NB(n size, size / (size + m))
+        events = rng.negative_binomial(n * NB_SIZE, NB_SIZE / (NB_SIZE + rate))
+        return events, np.full(events.shape, n)
+    if kind == "share":
+        trials = rng.poisson(LANE_CHANGES * n, rate.shape)
+        return rng.binomial(trials, np.minimum(1.0, rate)), trials
+    exposed = rng.binomial(n, np.minimum(1.0, rate))
+    tet = np.where(exposed > 0, rng.gamma(np.maximum(TET_SHAPE * exposed, 1e-12), TET_SCALE), 0.0)
+    return (tet / KM,)
+
+
+def true_ego_differences(kind: str, base: np.ndarray, mult: np.ndarray, sigma: float, n: int = N,
+                         sigmas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    sig = np.full(V, sigma) if sigmas is None else np.asarray(sigmas, dtype=float)
+    lam = base[:, None] * mult[None, :]
+    if kind == "unsafe":  # no cap: E[lam L] = lam exp(sigma^2 / 2)
+        truth = lam * np.exp(sig[:, None] ** 2 / 2)
+    else:
+        truth = np.stack([expected_rate(lam[v], float(sig[v])) for v in range(V)])
+        if kind == "tet":
+            truth = truth * n * TET_SHAPE * TET_SCALE / KM
+    d = truth[:, 1:] - truth[:, :1]
+    return d, d.mean(0)
+
+
+def ego_method(kind: str, data: tuple[np.ndarray, ...]) -> stats.GridComparison:
+    """What the page uses for each (report.family_of): Poisson counts, binomial counts, per-run values."""
+    if kind == "unsafe":
+        return stats.grid_comparison(*data, variance="poisson")
+    if kind == "share":
+        return stats.grid_comparison(*data)
+    return stats.value_grid_comparison(data[0])
+
+
+def measure_ego(kind: str, reps: int, base: np.ndarray, mult: np.ndarray, sigma: float, seed: int,
+                sigmas: np.ndarray | None = None) -> Figures:
+    data = simulate_ego(kind, np.random.default_rng(seed), reps, base, mult, sigma, sigmas=sigmas)
+    d, md = true_ego_differences(kind, base, mult, sigma, sigmas=sigmas)
+    g = ego_method(kind, data)
+    lo, hi, mlo, mhi = g.cells.low, g.cells.high, g.mean.low, g.mean.high
+    return Figures(cells=float(((lo <= d) & (d <= hi)).mean()), mean=float(((mlo <= md) & (md <= mhi)).mean()),
+                   cells_verdicts=float(((hi < 0) | (lo > 0)).mean()), mean_verdicts=float(((mhi < 0) | (mlo > 0)).mean()))
+
+
+def paired_t_figures(reps: int, base: np.ndarray, mult: np.ndarray, sigma: float, seed: int) -> tuple[Figures, float, float]:
+    """TET per km by a t interval over the seeds paired by number (2 degrees of freedom; the mean over
+    variants: t over the seeds' means over variants), and its median half-widths over the page's
+    (cells, mean)."""
+    (x,) = simulate_ego("tet", np.random.default_rng(seed), reps, base, mult, sigma)
+    d, md = true_ego_differences("tet", base, mult, sigma)
+    diff = x[..., 1:, :] - x[..., :1, :]  # (reps, V, S-1, R)
+    q = stats.t_quantile(0.975, R - 1)
+    m, h = diff.mean(-1), q * diff.std(-1, ddof=1) / math.sqrt(R)
+    over = diff.mean(-3)
+    mm, mh = over.mean(-1), q * over.std(-1, ddof=1) / math.sqrt(R)
+    g = stats.value_grid_comparison(x)
+    f = Figures(cells=float(((m - h <= d) & (d <= m + h)).mean()), mean=float(((mm - mh <= md) & (md <= mm + mh)).mean()),
+                cells_verdicts=math.nan, mean_verdicts=math.nan)
+    return (f, float(np.median(h) / np.median(g.cells.high - g.cells.estimate)),
+            float(np.median(mh) / np.median(g.mean.high - g.mean.estimate)))
+
+
+@pytest.mark.parametrize("kind", list(EGO_REGIMES))
+@pytest.mark.parametrize("regime", ["rare", "frequent"])
+def test_the_ego_measures_intervals_cover_in_a_small_seeded_simulation(kind, regime):
+    base = EGO_REGIMES[kind][regime]
+    m_cells, m_mean = margin(SMALL * V), margin(SMALL)
+    for mult, seed in ((EFFECT, 51), (NULL, 52)):
+        f = measure_ego(kind, SMALL, base, mult, 0.3, seed)
+        assert 0.93 - m_cells <= f.cells <= 0.97 + m_cells, (kind, regime, mult, f)
+        assert 0.93 - m_mean <= f.mean <= 0.97 + m_mean, (kind, regime, mult, f)
+        if mult is NULL:
+            assert f.cells_verdicts <= 0.05 + m_cells, (kind, regime, f)
+            assert f.mean_verdicts <= 0.05 + m_mean, (kind, regime, f)
+
+
+def test_the_binomial_variance_does_not_fit_several_events_per_episode():
+    """Why the unsafe lane changes per episode take Poisson's variance: a run may have more of them
+    than episodes, which the binomial refuses, and at such rates m (1 - m) / n is too small."""
+    with pytest.raises(ValueError, match="events <= trials"):
+        stats.cell_moments([[250, 180, 210]], [[200, 200, 200]])
+    cm = stats.cell_moments([[250, 180, 210]], [[200, 200, 200]], variance="poisson")
+    m = (1.25 + 0.9 + 1.05) / 3
+    assert cm.binomial_var[0] == pytest.approx(m * 3 / 200 / 9) and cm.excess[0] == pytest.approx(
+        np.var([1.25, 0.9, 1.05], ddof=1) - m / 200)
+    events, trials = simulate_ego("unsafe", np.random.default_rng(3), 2, EGO_REGIMES["unsafe"]["frequent"], EFFECT, 0.3)
+    b, p = stats.cell_moments(events, trials).binomial_var, stats.cell_moments(events, trials, variance="poisson").binomial_var
+    assert (p > b).all()  # by 1 / (1 - m): 11-100 % at 10-50 per 100
+    with pytest.raises(ValueError, match="variance must be one of"):
+        stats.cell_moments(events, trials, variance="normal")
+
+
+def test_the_ego_measures_are_the_page_s_own_comparison():
+    """report.comparison of the Poisson count and the continuous measure, from a run table, gives the
+    grid functions' numbers (so the coverage above is the page's), with one run missing."""
+    rng = np.random.default_rng(8)
+    events, trials = simulate_ego("unsafe", rng, 1, EGO_REGIMES["unsafe"]["frequent"], EFFECT, 0.3, n=40)
+    (tet,) = simulate_ego("tet", rng, 1, EGO_REGIMES["tet"]["frequent"], EFFECT, 0.3, n=40)
+    events, trials, tet = events[0], trials[0].copy(), tet[0].copy()
+    trials[2, 1, 0] = 0  # averaged DQN / ground truth lacks its first seed
+    events = np.where(trials > 0, events, 0)
+    tet[2, 1, 0] = np.nan
+    names = ["dqn", "double", "averaged", "duelling", "noisy"]
+    states = ["base", "ground_truth", "predicted"]
+    rows = []
+    for v, name in enumerate(names):
+        for s, state in enumerate(states):
+            for seed in range(R):
+                n = int(trials[v, s, seed])
+                if n:
+                    row = _run_row(name, state, seed + 1, n, 0)
+                    row.update(unsafe_lane_changes_per_100=100.0 * events[v, s, seed] / n, tet_3_per_km=tet[v, s, seed],
+                               tet_1_5_per_km=tet[v, s, seed])
+                    rows.append(row)
+    runs = pd.DataFrame(rows)
+    meth = method_metrics(runs)
+    for metric, g, scale in (("unsafe_lane_changes_per_100", stats.grid_comparison(events, trials, variance="poisson"), 100.0),
+                             ("tet_3_per_km", stats.value_grid_comparison(tet), 1.0)):
+        assert report.family_of(metric) == ("poisson" if scale == 100.0 else "value")
+        cmp = report.comparison(meth, metric=metric, runs=runs).set_index("variant")
+        for v, name in enumerate(names):
+            for s, state in ((0, "ground_truth"), (1, "predicted")):
+                want = g.cells.interval((v, s), scale=scale)
+                got = cmp.loc[name, [f"{state}_minus_base", f"{state}_minus_base_low", f"{state}_minus_base_high"]]
+                assert list(got) == pytest.approx([want.estimate, want.low, want.high], rel=1e-9, abs=1e-12), (metric, name)
+                assert cmp.loc[name, f"{state}_minus_base_mdd"] == pytest.approx(
+                    stats.min_detectable_difference(want.se, want.df), rel=1e-9)
+        for s, state in ((0, "ground_truth"), (1, "predicted")):
+            want = g.mean.interval(s, scale=scale)
+            got = cmp.loc["mean", [f"{state}_minus_base", f"{state}_minus_base_low", f"{state}_minus_base_high"]]
+            assert list(got) == pytest.approx([want.estimate, want.low, want.high], rel=1e-9)
+
+
+def test_a_true_tet_difference_of_one_mdd_is_detected_with_80_percent_power():
+    """The continuous method's MDD means what it says: as the power check above, on TET per km."""
+    base, rel = EGO_REGIMES["tet"]["frequent"], 0.0
+    for step in range(4):
+        mult = np.array([1.0, 1.0 - rel, 1.0 - rel])
+        (x,) = simulate_ego("tet", np.random.default_rng(71 + step), SMALL, base, mult, 0.3)
+        g = stats.value_grid_comparison(x)
+        mdd = float(np.median(stats.min_detectable_difference(g.mean.se[:, 0], g.mean.df[:, 0])))
+        rel = mdd / float(expected_rate(base, 0.3).mean() * N * TET_SHAPE * TET_SCALE / KM)
+    f = measure_ego("tet", SMALL, base, np.array([1.0, 1.0 - rel, 1.0 - rel]), 0.3, 79)
+    assert 0.8 - margin(SMALL, 0.2, 3) <= f.mean_verdicts <= 0.8 + margin(SMALL, 0.2, 3), (rel, f)
 
 
 # --- the small seeded form (default run) -------------------------------------------------------
@@ -395,6 +573,59 @@ def test_the_page_s_intervals_cover_93_to_97_percent():
         assert f.cells >= 0.93 and z.cells_verdicts <= 0.05 + margin(LONG * V * S, k=2), (f, z)
 
 
+def ego_coverage_table(reps: int) -> list[dict]:
+    rows = []
+    for kind, regimes in EGO_REGIMES.items():
+        for regime, base in regimes.items():
+            for sigma in (0.0, 0.25, 0.5):
+                for effect, mult in (("effect", EFFECT), ("null", NULL)):
+                    seed = 2000 + 300 * list(EGO_REGIMES).index(kind) + 100 * (regime == "rare") + int(40 * sigma) \
+                        + (effect == "null")
+                    f = measure_ego(kind, reps, base, mult, sigma, seed)
+                    rows.append(dict(kind=kind, regime=regime, sigma=sigma, effect=effect, **f.__dict__))
+    return rows
+
+
+def print_ego_table(rows: list[dict], reps: int) -> None:
+    print(f"\nego-caused measures: coverage over {reps} simulated grids each, cells / mean over variants, % "
+          "[null: verdict rate %]")
+    for r in rows:
+        c = f"{100 * r['cells']:5.1f}/{100 * r['mean']:5.1f}"
+        if r["effect"] == "null":
+            c += f" [{100 * r['cells_verdicts']:4.1f}/{100 * r['mean_verdicts']:4.1f}]"
+        print(f"{r['kind']:7s} {r['regime']:9s} {r['sigma']:5.2f} {r['effect']:7s} {c}")
+
+
+@pytest.mark.slow
+def test_the_ego_measures_intervals_cover_93_to_97_percent():
+    rows = ego_coverage_table(LONG)
+    print_ego_table(rows, LONG)
+    for r in rows:
+        top = 0.97 if r["sigma"] > 0 else 0.98
+        assert 0.93 <= r["cells"] <= top and 0.93 <= r["mean"] <= top, r
+        if r["effect"] == "null":
+            assert r["cells_verdicts"] <= 0.05 + margin(LONG * V, k=2) and r["mean_verdicts"] <= 0.05 + margin(LONG, k=2), r
+    sig = np.array([0.7, 0.5, 0.3, 0.15, 0.0])
+    hetero = [measure_ego(kind, LONG, EGO_REGIMES[kind]["frequent"], EFFECT, 0.0, 61, sigmas=s)
+              for kind in EGO_REGIMES for s in (sig, sig[::-1])]
+    print("seed spread differing by variant (0 to 0.7), frequent: " + ", ".join(
+        f"{kind} {100 * f.cells:.1f}/{100 * f.mean:.1f}" for kind, f in zip(np.repeat(list(EGO_REGIMES), 2), hetero, strict=True)))
+    for f in hetero:
+        assert 0.93 <= f.cells <= 0.975 and 0.93 <= f.mean <= 0.975, f
+    # TET on the edge: 0.2-1 % of the episodes exposed (0.4-2 per run; many runs without any)
+    edge = [measure_ego("tet", LONG, np.linspace(0.2, 1.0, V) / 100, mult, 0.25, 62) for mult in (EFFECT, NULL)]
+    print("TET with 0.4-2 exposed episodes per run, sigma 0.25: effect {:.1f}/{:.1f}, null {:.1f}/{:.1f}".format(
+        *(100 * x for f in edge for x in (f.cells, f.mean))))
+    for f in edge:
+        assert 0.93 <= f.cells <= 0.985 and 0.93 <= f.mean <= 0.985, f
+    for regime, base in EGO_REGIMES["tet"].items():
+        for sigma in (0.0, 0.25, 0.5):
+            f, wc, wm = paired_t_figures(LONG, base, EFFECT, sigma, 63)
+            print(f"TET {regime}, sigma {sigma}: t over paired seeds covers {100 * f.cells:.1f}/{100 * f.mean:.1f}, "
+                  f"half-width {wc:.2f} / {wm:.2f} times the page's")
+
+
 if __name__ == "__main__":
     reps = int(sys.argv[1]) if len(sys.argv) > 1 else LONG
     print_table(coverage_table(reps), reps)
+    print_ego_table(ego_coverage_table(reps), reps)

@@ -102,6 +102,11 @@ def test_the_page_and_its_files(tmp_path):
     assert "Of 6 agent cells: 0 collide less than MOBIL" in page
     for name in ("comparison.csv", "agents_vs_mobil.csv", "reactive.csv", "methods.csv", "runs.csv"):
         assert (tmp_path / "page" / name).exists()
+    # the forest plot of Table II, embedded under it; these runs lack the safety measures: one line, one plot
+    assert paths["forest.png"].read_bytes()[:4] == b"\x89PNG" and paths["forest.png"].stat().st_size > 10_000
+    assert page.index("![forest](forest.png)") < page.index("## What the ego causes")
+    assert "Not in these runs: Unsafe lane changes; Unsafe share of lane changes; TET 1.5 s; TET 3 s" in page
+    assert sorted(p.name for p in (tmp_path / "page").glob("forest*")) == ["forest.png"]
     assert not list((tmp_path / "page").glob(".*.tmp"))
     assert report.main([str(tmp_path / "missing")]) == 2
 
@@ -120,7 +125,7 @@ def test_a_grid_evaluated_in_parts_gives_the_page_of_the_whole(tmp_path):
     whole = report.write_report(_part(df, (1, 2, 3), tmp_path / "whole"), tmp_path / "whole-page")
     first = report.write_report(_part(df, (1, 2), tmp_path / "s1-2"), tmp_path / "page-s1-2")
     merged = report.write_report([tmp_path / "page-s1-2", _part(df, (3,), tmp_path / "s3")], tmp_path / "merged")
-    for name in ("comparison", "methods", "runs", "agents_vs_mobil", "reactive"):
+    for name in ("comparison", "comparison_ego_fault", "methods", "runs", "agents_vs_mobil", "reactive"):
         a, b = pd.read_csv(whole[name]), pd.read_csv(merged[name])
         pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-5)
     assert pd.read_csv(first["methods"])["seeds"].max() == 2  # the first part alone has two seeds
@@ -133,6 +138,8 @@ def test_a_grid_evaluated_in_parts_gives_the_page_of_the_whole(tmp_path):
     # a page is a source itself: rebuilt from its own folder it gives the same tables
     again = report.write_report(tmp_path / "merged", tmp_path / "again")
     assert again["comparison"].read_text() == merged["comparison"].read_text()
+    # its forest plot is redrawn, not taken for a training curve of its source
+    assert "forest.png" in again and json.loads(again["page.json"].read_text())["curves"] == ""
 
 
 def test_parts_that_disagree_are_refused(tmp_path):
