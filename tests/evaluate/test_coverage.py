@@ -296,19 +296,10 @@ def test_the_ego_measures_are_the_page_s_own_comparison():
     trials[2, 1, 0] = 0  # averaged DQN / ground truth lacks its first seed
     events = np.where(trials > 0, events, 0)
     tet[2, 1, 0] = np.nan
-    names = ["dqn", "double", "averaged", "duelling", "noisy"]
-    states = ["base", "ground_truth", "predicted"]
-    rows = []
-    for v, name in enumerate(names):
-        for s, state in enumerate(states):
-            for seed in range(R):
-                n = int(trials[v, s, seed])
-                if n:
-                    row = _run_row(name, state, seed + 1, n, 0)
-                    row.update(unsafe_lane_changes_per_100=100.0 * events[v, s, seed] / n, tet_3_per_km=tet[v, s, seed],
-                               tet_1_5_per_km=tet[v, s, seed])
-                    rows.append(row)
-    runs = pd.DataFrame(rows)
+    names = list(GRID_VARIANTS)
+    runs = _grid_runs(trials, lambda v, s, seed, n: dict(
+        unsafe_lane_changes_per_100=100.0 * events[v, s, seed] / n, tet_3_per_km=tet[v, s, seed],
+        tet_1_5_per_km=tet[v, s, seed]))
     meth = method_metrics(runs)
     for metric, g, scale in (("unsafe_lane_changes_per_100", stats.grid_comparison(events, trials, variance="poisson"), 100.0),
                              ("tet_3_per_km", stats.value_grid_comparison(tet), 1.0)):
@@ -399,17 +390,8 @@ def test_the_coverage_is_measured_on_the_page_s_own_comparison():
     trials[1, 2, 2] = 0  # double DQN / predicted lacks its third seed
     trials[4, 1, :] = 0  # noisy DQN / ground truth has no run
     events = np.where(trials > 0, events, 0)
-    names = ["dqn", "double", "averaged", "duelling", "noisy"]
-    states = ["base", "ground_truth", "predicted"]
-    rows = []
-    for v, name in enumerate(names):
-        for s, state in enumerate(states):
-            for seed in range(R):
-                n = int(trials[v, s, seed])
-                if n:
-                    k = int(events[v, s, seed])
-                    rows.append(_run_row(name, state, seed + 1, n, k))
-    runs = pd.DataFrame(rows)
+    names = list(GRID_VARIANTS)
+    runs = _grid_runs(trials, collisions=events)
     meth = method_metrics(runs)
     cmp = report.comparison(meth, runs=runs).set_index("variant")
     g = stats.grid_comparison(events, trials)
@@ -435,11 +417,32 @@ def test_the_coverage_is_measured_on_the_page_s_own_comparison():
     vs = report.against_rules(method_metrics(runs), runs=runs).set_index(["variant", "state"])
     iv = against_rule(events[None], trials[None], np.array([rule_k]), 40)
     for v, name in enumerate(names):
-        for s, state in enumerate(states):
+        for s, state in enumerate(GRID_STATES):
             if (name, state) in vs.index:
                 want = iv.interval((0, v, s), scale=100.0)
                 assert vs.loc[(name, state), ["minus_rule_low", "minus_rule_high"]].tolist() == pytest.approx(
                     [want.low, want.high], rel=1e-9)
+
+
+GRID_VARIANTS = ("dqn", "double", "averaged", "duelling", "noisy")
+GRID_STATES = ("base", "ground_truth", "predicted")
+
+
+def _grid_runs(trials: np.ndarray, extra=None, collisions: np.ndarray | None = None) -> pd.DataFrame:
+    """The run table of a simulated (variant, state, seed) grid: one row per run with trials > 0,
+    ``collisions[v, s, seed]`` collisions (0 without), and ``extra(v, s, seed, n)``'s columns."""
+    rows = []
+    for v, name in enumerate(GRID_VARIANTS):
+        for s, state in enumerate(GRID_STATES):
+            for seed in range(trials.shape[2]):
+                n = int(trials[v, s, seed])
+                if n:
+                    k = 0 if collisions is None else int(collisions[v, s, seed])
+                    row = _run_row(name, state, seed + 1, n, k)
+                    if extra is not None:
+                        row.update(extra(v, s, seed, n))
+                    rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def _run_row(variant: str, state: str, seed: int, n: int, k: int) -> dict:
