@@ -82,7 +82,7 @@ PRESETS: dict[str, DemoConfig] = {
     "reproduce": DemoConfig(
         seeds=(1, 2, 3),
         episodes=7000,
-        eval_episodes=0,  # every ego slot of the test split (5,481 on the default) in replay
+        eval_episodes=0,  # every ego slot of the test split (3,945 on the default) in replay
         eval_traffic_episodes=(("reactive", 1000),),
         runs_dir="runs/reproduce",
         out="results/reproduce",
