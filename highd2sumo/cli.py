@@ -62,12 +62,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recordings", type=int, default=12, help="number of recordings (default 12)")
     p.add_argument("--minutes", type=float, default=5.0, help="length of each recording in minutes (default 5)")
     p.add_argument("--seed", type=int, default=2026, help="master seed; recording k uses seed + k (default 2026)")
+    p.add_argument(
+        "--condition",
+        choices=("default", "dense", "congested"),
+        default="default",
+        help="traffic: default (free flow to heavy), dense (near capacity), congested (a bottleneck downstream "
+        "makes stop-and-go waves); default: default",
+    )
     p.add_argument("--force", action="store_true", help="overwrite recordings that already exist")
 
-    p = sub.add_parser("stats", help="print statistics of a HighD-format folder (real or synthetic)")
-    p.add_argument("highd", help="HighD root folder")
-    p.add_argument("--recordings", type=_recordings, default=None, help="e.g. '1,2,5-7' (default: all found)")
+    p = sub.add_parser("stats", help="print statistics of HighD-format folders (real or synthetic)")
+    p.add_argument(
+        "highd", nargs="+", metavar="[NAME=]DIR", help="HighD root folder(s), optionally labelled, e.g. dense=DIR"
+    )
+    p.add_argument(
+        "--recordings", type=_recordings, default=None, help="e.g. '1,2,5-7', in every folder (default: all found)"
+    )
     p.add_argument("--markdown", default=None, help="also write the tables to this Markdown file")
+    p.add_argument(
+        "--figure",
+        default=None,
+        metavar="PNG",
+        help="draw the fundamental diagram of every folder (and a congested lane's speed field) to this PNG",
+    )
     return parser
 
 

@@ -7,7 +7,9 @@ tracksMeta), lane-change share (vehicles with numLaneChanges > 0), lane-change
 durations and time/distance headways (rows with a preceding vehicle), and lane use:
 per carriageway and 5-minute interval, each lane's share of the vehicles passing the
 stretch's middle, its flow and its highest 1-minute flow, by flow class (the pattern
-of keep-right motorways: the left lane's share grows with flow).
+of keep-right motorways: the left lane's share grows with flow). The traffic-flow
+table (capacity, critical density, congested waves) comes from
+:mod:`highd2sumo.traffic_flow`; ``--figure`` draws its fundamental diagram.
 
 Lane-change duration estimate: around each frame where ``laneId`` changes, the
 run of consecutive frames in which the box centre moves towards the new lane
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from highd2sumo import schema
+from highd2sumo import schema, traffic_flow
 
 LATERAL_THRESHOLD = 0.2
 """Lateral speed (m/s) above which a vehicle counts as changing lanes."""
@@ -68,6 +70,8 @@ class RecordingStats:
     lane_speed_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per lane from the right (m/s)
     lane_rows: np.ndarray = field(default_factory=lambda: np.zeros(0))  # frames per lane from the right
     lane_use: pd.DataFrame = field(default_factory=lambda: pd.DataFrame())  # see lane_intervals()
+    flow_cells: pd.DataFrame = field(default_factory=lambda: pd.DataFrame())  # see traffic_flow.edie_cells()
+    waves: pd.DataFrame = field(default_factory=lambda: pd.DataFrame())  # see traffic_flow.find_waves()
 
     @property
     def truck_share(self) -> float:
@@ -319,8 +323,8 @@ def lane_use_summary(use: pd.DataFrame, lanes: int) -> LaneUse:
     )
 
 
-def recording_stats(root: Path, recording: int) -> RecordingStats:
-    """Statistics of one recording under ``root`` (a HighD root holding ``data/``)."""
+def _read(root: Path, recording: int) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, list, list]:
+    """(tracks, tracksMeta, recordingMeta, upper markings, lower markings) of one recording."""
     files = schema.recording_files(root, recording)
     for key in ("tracks", "tracksMeta", "recordingMeta"):
         if not files[key].exists():
@@ -330,6 +334,28 @@ def recording_stats(root: Path, recording: int) -> RecordingStats:
     rec = pd.read_csv(files["recordingMeta"], engine="pyarrow")
     upper = schema.parse_markings(rec["upperLaneMarkings"].iloc[0])
     lower = schema.parse_markings(rec["lowerLaneMarkings"].iloc[0])
+    return tracks, meta, rec, upper, lower
+
+
+def flow_trajectories(
+    tracks: pd.DataFrame, meta: pd.DataFrame, rec: pd.DataFrame, upper: list, lower: list, recording: int
+) -> traffic_flow.Trajectories | None:
+    """The recording as :mod:`highd2sumo.traffic_flow` reads it; None when its box centres span no region."""
+    direction = meta.set_index("id")["drivingDirection"].reindex(tracks["id"]).to_numpy()
+    lane = lanes_from_right(tracks["laneId"].to_numpy(), direction, len(upper), len(lower)) + 1
+    try:
+        region = traffic_flow.measurement_region(tracks["x"].to_numpy(float), tracks["width"].to_numpy(float))
+    except ValueError:
+        return None
+    return traffic_flow.trajectories(
+        tracks, direction, lane, float(rec["frameRate"].iloc[0]), float(rec["duration"].iloc[0]),
+        {1: len(upper) - 1, 2: len(lower) - 1}, region, recording,
+    )  # fmt: skip
+
+
+def recording_stats(root: Path, recording: int) -> RecordingStats:
+    """Statistics of one recording under ``root`` (a HighD root holding ``data/``)."""
+    tracks, meta, rec, upper, lower = _read(root, recording)
     st = RecordingStats(name=f"{recording:02d}")
     st.vehicles = len(meta)
     st.trucks = int((meta["class"] == "Truck").sum())
@@ -365,6 +391,10 @@ def recording_stats(root: Path, recording: int) -> RecordingStats:
     )
     st.lane_use = lane_intervals(crossings, n_lanes, st.duration)
     st.lane_use.insert(0, "recording", recording)
+    traj = flow_trajectories(tracks, meta, rec, upper, lower, recording) if len(tracks) else None
+    if traj is not None:
+        st.flow_cells = traffic_flow.edie_cells(traj)
+        st.waves = traffic_flow.find_waves(traj)
     return st
 
 
@@ -396,6 +426,10 @@ def pooled(parts: list[RecordingStats]) -> RecordingStats:
         total.lane_speed_sum[: len(p.lane_speed_sum)] += p.lane_speed_sum
     use = [p.lane_use for p in parts if len(p.lane_use)]
     total.lane_use = pd.concat(use, ignore_index=True) if use else pd.DataFrame()
+    cells = [p.flow_cells for p in parts if len(p.flow_cells)]
+    total.flow_cells = pd.concat(cells, ignore_index=True) if cells else pd.DataFrame()
+    waves = [p.waves for p in parts if len(p.waves)]
+    total.waves = pd.concat(waves, ignore_index=True) if waves else pd.DataFrame(columns=traffic_flow.WAVE_COLUMNS)
     return total
 
 
@@ -624,7 +658,21 @@ def tables(
         ("Lane changes and headways, all recordings", dist_header, other_rows),
         *behaviour_tables(total),
         *lane_use_tables(total),
+        *flow_tables(total),
     ]
+
+
+def flow_summary(total: RecordingStats) -> traffic_flow.FlowSummary | None:
+    """The traffic-flow summary of a folder's pooled statistics (None without complete minutes)."""
+    if len(total.flow_cells) == 0:
+        return None
+    return traffic_flow.summarise(total.flow_cells, total.waves)
+
+
+def flow_tables(total: RecordingStats) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The traffic-flow table (none for recordings without a complete minute)."""
+    s = flow_summary(total)
+    return [] if s is None else [traffic_flow.flow_table(s)]
 
 
 def to_markdown(tabs) -> str:
@@ -638,16 +686,21 @@ def to_markdown(tabs) -> str:
     return "\n".join(out)
 
 
-def run(args) -> int:
-    """``highd2sumo stats DIR [--recordings 1,2] [--markdown FILE]``."""
-    from rich.console import Console
+def parse_folders(items: list[str]) -> list[tuple[str, str]]:
+    """``[name=]path`` arguments -> (label, path); an existing path is never split, the label defaults to the path."""
+    out = []
+    for item in items:
+        name, sep, path = item.partition("=")
+        if sep and name and path and "/" not in name and not Path(item).exists():
+            out.append((name, path))
+        else:
+            out.append((item, item))
+    return out
+
+
+def _print(console, tabs) -> None:
     from rich.table import Table
 
-    from highd2sumo.atomic import atomic_file
-
-    parts, total = summarise(args.highd, args.recordings)
-    tabs = tables(parts, total)
-    console = Console()
     for title, header, rows in tabs:
         table = Table(title=title, show_lines=False)
         for h in header:
@@ -655,8 +708,62 @@ def run(args) -> int:
         for i, r in enumerate(rows):
             table.add_row(*r, end_section=(title == "Per recording" and i == len(rows) - 2))
         console.print(table)
+
+
+def _congested_field(folders: list[tuple[str, str, RecordingStats]]) -> traffic_flow.SpeedField | None:
+    """The speed field of the lane with the most waves over all folders (None without waves)."""
+    best: tuple[int, str, str, int, int, int] | None = None
+    for label, root, total in folders:
+        if len(total.waves) == 0:
+            continue
+        counts = total.waves.groupby(["recording", "direction", "lane"]).size().reset_index(name="n")
+        top = counts.iloc[int(np.argmax(counts["n"].to_numpy()))]
+        if best is None or int(top["n"]) > best[0]:
+            best = (int(top["n"]), label, root, int(top["recording"]), int(top["direction"]), int(top["lane"]))
+    if best is None:
+        return None
+    n, label, root, rec, d, lane = best
+    tracks, meta, recm, upper, lower = _read(Path(root), rec)
+    traj = flow_trajectories(tracks, meta, recm, upper, lower, rec)
+    if traj is None:
+        return None
+    title = f"{label}: recording {rec:02d}, direction {d}, lane {lane} from the right ({n} waves)"
+    return traffic_flow.speed_field(traj, d, lane, title=title)
+
+
+def run(args) -> int:
+    """``highd2sumo stats [NAME=]DIR... [--recordings 1,2] [--markdown FILE] [--figure PNG]``."""
+    from rich.console import Console
+
+    from highd2sumo.atomic import atomic_file
+
+    folders = parse_folders(list(args.highd))
+    console = Console()
+    done: list[tuple[str, str, RecordingStats, list]] = []
+    for label, root in folders:
+        parts, total = summarise(root, args.recordings)
+        tabs = tables(parts, total)
+        if len(folders) > 1:
+            console.rule(f"{label}: {root}")
+        _print(console, tabs)
+        done.append((label, root, total, tabs))
+    summaries = [(label, s) for label, _, total, _ in done if (s := flow_summary(total)) is not None]
+    compare = [traffic_flow.comparison_table(summaries)] if len(folders) > 1 and summaries else []
+    if compare:
+        console.rule("all folders")
+        _print(console, compare)
     if args.markdown:
+        if len(folders) == 1:
+            text = f"Statistics of `{folders[0][1]}` (`highd2sumo stats`)\n\n" + to_markdown(done[0][3])
+        else:
+            text = f"Statistics of {len(folders)} folders (`highd2sumo stats`)\n\n" + to_markdown(compare)
+            text += "".join(f"\n## {label}: `{root}`\n\n" + to_markdown(tabs) for label, root, _, tabs in done)
         with atomic_file(Path(args.markdown)) as fh:
-            fh.write(f"Statistics of `{args.highd}` (`highd2sumo stats`)\n\n" + to_markdown(tabs))
+            fh.write(text)
         console.print(f"wrote {args.markdown}")
+    if getattr(args, "figure", None):
+        cells = [(label, total.flow_cells) for label, _, total, _ in done if len(total.flow_cells)]
+        field = _congested_field([(label, root, total) for label, root, total, _ in done])
+        traffic_flow.draw_figure(args.figure, cells, field)
+        console.print(f"wrote {args.figure}")
     return 0
