@@ -9,7 +9,7 @@ HIGHD_DIR ?=
 SCENARIO ?= synthetic
 STAMP := $(VENV)/.installed
 
-.PHONY: setup net synth convert-highd stats predictor evaluate test test-all test-install lint typecheck check demo reproduce bench clean
+.PHONY: setup net synth convert-highd convert-conditions stats predictor evaluate test test-all test-install lint typecheck check demo reproduce bench clean
 
 setup: $(STAMP)
 
@@ -25,18 +25,23 @@ net: $(STAMP)
 	$(PY) -m sumo_net
 
 ifeq ($(strip $(HIGHD_DIR)),)
+# SCENARIO=synthetic-dense or synthetic-congested: the other traffic conditions (docs/synthetic.md)
 synth: $(STAMP)
-	$(PY) -m highd2sumo.make_default synth
+	$(PY) -m highd2sumo.make_default synth --config $(SCENARIO)
 
 convert-highd: $(STAMP)
-	$(PY) -m highd2sumo.make_default convert
+	$(PY) -m highd2sumo.make_default convert --config $(SCENARIO)
+
+# the default and the dense and congested conditions
+convert-conditions: $(STAMP)
+	for s in synthetic synthetic-dense synthetic-congested; do $(PY) -m highd2sumo.make_default convert --config $$s || exit 1; done
 else
 convert-highd: $(STAMP)
 	$(PY) -m highd2sumo convert --highd "$(HIGHD_DIR)" --out data/scenarios/highd --skip-invalid
 endif
 
 stats: $(STAMP)
-	$(PY) -m highd2sumo.make_default stats
+	$(PY) -m highd2sumo.make_default stats --config $(SCENARIO)
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2

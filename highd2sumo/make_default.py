@@ -56,6 +56,7 @@ def synth_stamp(cfg: ScenarioConfig) -> dict:
         "recordings": cfg.synth.recordings,
         "minutes": cfg.synth.minutes,
         "seed": cfg.synth.seed,
+        "condition": cfg.synth.condition,
         "generator_sha256": h.hexdigest(),
     }
 
@@ -75,14 +76,16 @@ def ensure_synthetic(cfg: ScenarioConfig) -> bool:
     have = json.loads(stamp_path.read_text()) if stamp_path.exists() else None
     missing = missing_recordings(cfg)
     if have == want and not missing:
-        print(f"synthetic recordings: {cfg.synth.recordings} up to date in {cfg.highd_dir}")
+        print(f"synthetic recordings ({cfg.synth.condition}): {cfg.synth.recordings} up to date in {cfg.highd_dir}")
         return False
     stale = have is not None and have != want
     todo = list(range(1, cfg.synth.recordings + 1)) if stale or have is None else missing
     if stale:
         print(f"synthetic recordings in {cfg.highd_dir} were made with other settings or generator: regenerating")
     t0 = time.perf_counter()
-    synth.generate(cfg.highd_dir, todo, minutes=cfg.synth.minutes, seed=cfg.synth.seed, force=True)
+    synth.generate(
+        cfg.highd_dir, todo, minutes=cfg.synth.minutes, seed=cfg.synth.seed, force=True, condition=cfg.synth.condition
+    )
     with atomic_file(stamp_path) as fh:
         fh.write(json.dumps(want, indent=2) + "\n")
     print(f"synthetic recordings: generated {len(todo)} in {time.perf_counter() - t0:.1f} s -> {cfg.highd_dir}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import scenarios
@@ -26,6 +26,8 @@ class SynthSettings:
     """Length of each recording (min)."""
     seed: int = 2026
     """Master seed; recording k uses seed + k."""
+    condition: str = "default"
+    """Traffic condition (``highd2sumo.synth.CONDITIONS``): default, dense or congested."""
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,7 @@ def load_config(name_or_path: str | Path = DEFAULT_CONFIG, *, base: Path | None 
                 raise ValueError(f"{p}: splits.{family}.{split} must be a list of positive integers")
             splits[family][split] = tuple(recs)
         _check_disjoint(p, family, splits[family])
-    synth = SynthSettings(**raw["synth"]) if "synth" in raw else None
+    synth = _synth_settings(p, raw["synth"]) if "synth" in raw else None
     return ScenarioConfig(
         name=ds["name"],
         highd_dir=_resolve(ds["highd_dir"], base),
@@ -95,6 +97,18 @@ def load_config(name_or_path: str | Path = DEFAULT_CONFIG, *, base: Path | None 
         synth=synth,
         source=p,
     )
+
+
+def _synth_settings(path: Path, table: dict) -> SynthSettings:
+    from highd2sumo.synth import CONDITIONS
+
+    known = {f.name for f in fields(SynthSettings)}
+    if set(table) - known:
+        raise ValueError(f"{path}: [synth] has unknown keys {sorted(set(table) - known)}; expected {sorted(known)}")
+    settings = SynthSettings(**table)
+    if settings.condition not in CONDITIONS:
+        raise ValueError(f"{path}: [synth] condition must be one of {list(CONDITIONS)}, got {settings.condition!r}")
+    return settings
 
 
 def _check_disjoint(path: Path, family: str, table: dict[str, tuple[int, ...]]) -> None:

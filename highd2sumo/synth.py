@@ -115,6 +115,72 @@ LC2013 weighs a lane change against the road left ahead (keep-right needs room t
 desired speed, a change for speed must pay off for lcSpeedGainRemainTime): a road that ends
 180 m after the stretch suppresses both inside it. Measured: 2000 and 3000 m give the same lane
 shares (docs/synthetic.md)."""
+JAM_GAP_FACTOR = 1.8
+"""A driver's time gap in a standing jam over its free-flow one: the "frustration effect" of Treiber and
+Helbing (2003, Phys. Rev. E 68, 046119), who couple the IDM's time gap to a subjective level of service
+lam in [0, 1] as T = T0 (f + (1 - f) lam), with f = 1.8 in their simulations; single-vehicle data show
+the larger gaps in congested traffic. It sets the speed of stop-and-go waves: with HighD's free-flow
+gaps (tau about 0.8 s) alone they move upstream at about 25 km/h, with it at the published ~15."""
+MEMORY_SPEED = 80.0 / 3.6
+"""Speed (m/s) from which a driver's level of service is 1 (its free-flow, HighD-calibrated gap);
+below it lam's target is speed / MEMORY_SPEED (our choice: Treiber and Helbing use speed / desired
+speed, which would lengthen the calibrated gaps of drivers following slower leaders in free flow)."""
+MEMORY_TIME = 60.0
+"""Relaxation time (s) of the level of service towards its target (ours; Treiber and Helbing: a few
+minutes, which a driver crossing the 1.4 km of queue before the stretch would not complete)."""
+MEMORY_EVERY = 1.0
+"""How often (s of simulated time) the level of service and the time gaps are updated."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A traffic condition: the demand and the road downstream of the stretch; the drivers are the same."""
+
+    name: str
+    flow_range: tuple[float, float]
+    """Demand per lane (veh/h) from the lightest (level 0) to the heaviest recording (level 1), level uniform."""
+    max_lane_flow: float
+    """Demand cap per lane and carriageway (veh/h/lane)."""
+    bottleneck: sumo_net.Bottleneck | None = None
+    """A narrower, slower section downstream of the stretch, outside the view; None: an open road."""
+    warmup: float = WARMUP
+    """Simulated time before frame 1 (s)."""
+    depart_pos: str | None = None
+    """SUMO ``departPos`` for every vehicle; None: a point drawn in the first ENTRY_SPREAD m."""
+    memory: bool = False
+    """Drivers lengthen their time gap in slow traffic (JAM_GAP_FACTOR, MEMORY_SPEED, MEMORY_TIME). Off for
+    the default, whose recordings stay byte-identical to those the published grid was trained on."""
+
+    def __post_init__(self) -> None:
+        lo, hi = self.flow_range
+        if not 0 < lo <= hi or not self.max_lane_flow > 0 or not self.warmup >= 0:
+            raise ValueError(f"synth: condition {self.name!r}: need 0 < flow_range[0] <= [1], max_lane_flow > 0")
+
+
+CONDITIONS: dict[str, Condition] = {
+    "default": Condition("default", FLOW_RANGE, MAX_LANE_FLOW),
+    "dense": Condition("dense", (2000.0, 2600.0), 2600.0, memory=True),
+    "congested": Condition(
+        "congested",
+        (1500.0, 1900.0),
+        1900.0,
+        bottleneck=sumo_net.Bottleneck(start_x=900.0, through_lanes=2, speed=80 / 3.6, end_x=1400.0),
+        warmup=WARMUP,
+        memory=True,
+    ),
+}
+"""The shipped conditions (``highd2sumo synth --condition``); docs/synthetic.md gives their sources."""
+
+
+def get_condition(name: str | Condition) -> Condition:
+    """The condition called ``name`` (one of CONDITIONS), or ``name`` itself."""
+    if isinstance(name, Condition):
+        return name
+    if name not in CONDITIONS:
+        raise ValueError(f"synth: unknown condition {name!r}; known: {', '.join(CONDITIONS)}")
+    return CONDITIONS[name]
+
+
 _WEEKDAYS = ("Mon", "Tue", "Wed", "Thu", "Fri", "Sat", "Sun")
 
 
@@ -160,6 +226,8 @@ class RecordingPlan:
     """Direction 1, then direction 2."""
     seed: int
     """numpy seed of this recording (master seed + recording)."""
+    condition: Condition = CONDITIONS["default"]
+    """The demand range and the road downstream."""
 
     def __post_init__(self) -> None:
         if self.lanes not in sumo_net.LANE_COUNTS:
@@ -181,8 +249,13 @@ def _month(m: int) -> str:
     return f"{m:02d}.{2017 if m >= 9 else 2018}"
 
 
-def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) -> RecordingPlan:
-    """Draw the recording's road, demand and calendar from ``seed + recording``."""
+def plan_recording(
+    recording: int, minutes: float, seed: int, lanes: int = 3, condition: str | Condition = "default"
+) -> RecordingPlan:
+    """Draw the recording's road, demand and calendar from ``seed + recording``.
+
+    The draws are the same for every condition; only the demand they scale differs."""
+    cond = get_condition(condition)
     if lanes not in sumo_net.LANE_COUNTS:
         raise ValueError(f"synth: lanes must be one of {sumo_net.LANE_COUNTS}, got {lanes}")
     if not minutes > 0:
@@ -198,7 +271,7 @@ def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) ->
     upper = top + lane_w * np.arange(lanes + 1) + rng.normal(0, 0.04, lanes + 1)
     lower = upper[-1] + median + lane_w * np.arange(lanes + 1) + rng.normal(0, 0.04, lanes + 1)
     level = rng.uniform()  # 0 free flow .. 1 dense
-    per_lane = FLOW_RANGE[0] + (FLOW_RANGE[1] - FLOW_RANGE[0]) * level  # veh/h/lane
+    per_lane = cond.flow_range[0] + (cond.flow_range[1] - cond.flow_range[0]) * level  # veh/h/lane
     split = rng.uniform(0.85, 1.15)
     truck_share = rng.uniform(0.08, 0.30)
     speed_limit = float(rng.choice([-1.0, -1.0, 120 / 3.6, 130 / 3.6]))
@@ -206,7 +279,7 @@ def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) ->
     cws = tuple(
         Carriageway(
             direction=d,
-            flow=min(per_lane * (split if d == 1 else 2.0 - split), MAX_LANE_FLOW) * lanes,
+            flow=min(per_lane * (split if d == 1 else 2.0 - split), cond.max_lane_flow) * lanes,
             truck_share=float(np.clip(truck_share + rng.normal(0, 0.03), 0.03, 0.4)),
             lc_duration=round(float(rng.uniform(4.5, 5.5)), 2),
             sumo_seed=int((seed + recording) * 2 + d) % (2**31 - 1),
@@ -227,6 +300,7 @@ def plan_recording(recording: int, minutes: float, seed: int, lanes: int = 3) ->
         start_time=f"{hour:02d}:{minute:02d}",
         carriageways=cws,  # type: ignore[arg-type]
         seed=seed + recording,
+        condition=cond,
     )
 
 
@@ -319,8 +393,8 @@ def _entry_lanes(rng: np.random.Generator, truck: np.ndarray, lanes: int) -> np.
     return np.where(truck, truck_lane, car_lane)
 
 
-def _routes_xml(dem: dict) -> str:
-    lines = ["<routes>", f'    <route id="r" edges="{sumo_net.EDGE_ID}"/>']
+def _routes_xml(dem: dict, edges: Sequence[str] = (sumo_net.EDGE_ID,), depart_pos: str | None = None) -> str:
+    lines = ["<routes>", f'    <route id="r" edges="{" ".join(edges)}"/>']
     attrs = [(name, values, digits) for name, (values, digits) in dem["vtype"].items()]
     for i in range(len(dem["depart"])):
         truck = bool(dem["truck"][i])
@@ -333,7 +407,7 @@ def _routes_xml(dem: dict) -> str:
         lane = str(int(dem["lane"][i]))
         lines.append(
             f'    <vehicle id="{i}" type="t{i}" route="r" depart="{dem["depart"][i]:.2f}" '
-            f'departLane="{lane}" departPos="{dem["pos"][i]:.1f}" departSpeed="max"/>'
+            f'departLane="{lane}" departPos="{depart_pos or format(dem["pos"][i], ".1f")}" departSpeed="max"/>'
         )
     lines.append("</routes>\n")
     return "\n".join(lines)
@@ -342,21 +416,48 @@ def _routes_xml(dem: dict) -> str:
 # --------------------------------------------------------------------------- simulation
 
 
-def road(lanes: int, folder: Path) -> Path:
-    """The generator's road: ``sumo_net``'s cross-section, ending at ROAD_EXIT_X."""
-    if ROAD_EXIT_X == sumo_net.EXIT_X:
+def road(lanes: int, folder: Path, bottleneck: sumo_net.Bottleneck | None = None) -> Path:
+    """The generator's road: ``sumo_net``'s cross-section, ending at ROAD_EXIT_X, with the condition's bottleneck."""
+    if ROAD_EXIT_X == sumo_net.EXIT_X and bottleneck is None:
         return sumo_net.net_path(lanes)
-    return sumo_net.build(lanes, Path(folder) / f"road{lanes}.net.xml", exit_x=ROAD_EXIT_X)
+    return sumo_net.build(lanes, Path(folder) / f"road{lanes}.net.xml", exit_x=ROAD_EXIT_X, bottleneck=bottleneck)
 
 
-def _simulate(plan: RecordingPlan, cw: Carriageway, routes: Path, net: Path) -> dict[str, np.ndarray]:
-    """Run one carriageway; return one row per vehicle and step near the stretch."""
+class _Memory:
+    """The drivers' level of service and the time gaps it sets (JAM_GAP_FACTOR), updated every MEMORY_EVERY s."""
+
+    def __init__(self, tau: np.ndarray) -> None:
+        self.tau0 = np.asarray(tau, float)
+        self.level = np.ones(len(self.tau0))
+        self.tau = self.tau0.copy()
+        self.every = int(round(MEMORY_EVERY / STEP))
+
+    def update(self, libsumo) -> None:
+        ids = libsumo.vehicle.getIDList()
+        if not ids:
+            return
+        idx = np.fromiter((int(i) for i in ids), np.int64, len(ids))
+        speed = np.fromiter((libsumo.vehicle.getSpeed(i) for i in ids), float, len(ids))
+        target = np.minimum(speed / MEMORY_SPEED, 1.0)
+        self.level[idx] += (target - self.level[idx]) * min(MEMORY_EVERY / MEMORY_TIME, 1.0)
+        tau = self.tau0[idx] * (JAM_GAP_FACTOR + (1.0 - JAM_GAP_FACTOR) * self.level[idx])
+        for k in np.flatnonzero(np.abs(tau - self.tau[idx]) > 0.01):
+            libsumo.vehicle.setTau(ids[k], float(tau[k]))
+            self.tau[idx[k]] = tau[k]
+
+
+def _simulate(
+    plan: RecordingPlan, cw: Carriageway, routes: Path, net: Path, tau: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """Run one carriageway; return one row per vehicle and step near the stretch.
+
+    ``tau``: the drivers' free-flow time gaps, when the condition has the memory effect."""
     import libsumo
     import sumo
     from libsumo import constants as tc
 
     binary = os.path.join(sumo.SUMO_HOME, "bin", "sumo")
-    n_warm = int(round(WARMUP / STEP))
+    n_warm = int(round(plan.condition.warmup / STEP))
     n_rec = int(round(plan.minutes * 60.0 / STEP))
     cmd = [
         binary, "-n", str(net), "-r", str(routes),
@@ -372,11 +473,18 @@ def _simulate(plan: RecordingPlan, cw: Carriageway, routes: Path, net: Path) -> 
         libsumo.poi.add("stretch", centre, plan.lanes * sumo_net.LANE_WIDTH / 2, (0, 0, 0, 0))
         variables = [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ACCELERATION, tc.VAR_ANGLE]
         libsumo.poi.subscribeContext("stretch", tc.CMD_GET_VEHICLE_VARIABLE, centre + 45.0, variables)
-        for _ in range(n_warm):
+        memory = _Memory(tau) if tau is not None and plan.condition.memory else None
+
+        def step(k: int) -> None:
             libsumo.simulation.step()
+            if memory is not None and k % memory.every == 0:
+                memory.update(libsumo)
+
+        for k in range(n_warm):
+            step(k)
         frame, vid, px, py, v, a, ang = [], [], [], [], [], [], []
         for k in range(1, n_rec + 1):
-            libsumo.simulation.step()
+            step(n_warm + k)
             res = libsumo.poi.getContextSubscriptionResults("stretch")
             for key, d in res.items():
                 p = d[tc.VAR_POSITION]
@@ -542,15 +650,16 @@ def _to_image_frame(plan: RecordingPlan, cw: Carriageway, sim: dict, dem: dict, 
 def simulate_recording(plan: RecordingPlan, progress: tqdm | None = None):
     """Simulate both carriageways of ``plan``; return (tracks, tracksMeta, recordingMeta)."""
     rng = np.random.default_rng(plan.seed)
-    seconds = WARMUP + plan.minutes * 60.0
+    seconds = plan.condition.warmup + plan.minutes * 60.0
     parts = []
+    bottleneck = plan.condition.bottleneck
     with tempfile.TemporaryDirectory(prefix="highd2sumo-synth-") as tmp:
-        net = road(plan.lanes, Path(tmp))
+        net = road(plan.lanes, Path(tmp), bottleneck)
         for cw in plan.carriageways:
             dem = _demand(rng, cw, plan.speed_limit, plan.lanes, seconds)
             routes = Path(tmp) / f"d{cw.direction}.rou.xml"
-            routes.write_text(_routes_xml(dem))
-            sim = _simulate(plan, cw, routes, net)
+            routes.write_text(_routes_xml(dem, sumo_net.route_edges(bottleneck), plan.condition.depart_pos))
+            sim = _simulate(plan, cw, routes, net, dem["tau"])
             parts.append(_to_image_frame(plan, cw, sim, dem, rng))
             if progress is not None:
                 progress.update(1)
@@ -589,6 +698,7 @@ def generate(
     seed: int,
     force: bool = False,
     lanes: int = 3,
+    condition: str | Condition = "default",
 ) -> list[int]:
     """Write synthetic recordings under ``out_root/data``; return the recording numbers written.
 
@@ -605,7 +715,7 @@ def generate(
             for p in schema.recording_files(out_root, r).values():
                 if p.exists():
                     raise FileExistsError(f"{p} exists; pass --force to overwrite recording {r:02d}")
-    plans = [plan_recording(r, minutes, seed, lanes) for r in numbers]
+    plans = [plan_recording(r, minutes, seed, lanes, condition) for r in numbers]
     with tqdm(total=2 * len(plans), desc="synth", unit="carriageway", leave=False) as bar:
         for plan in plans:
             bar.set_postfix(recording=f"{plan.recording:02d}")
@@ -655,6 +765,7 @@ def run(args) -> int:
             args.seed,
             force=args.force,
             lanes=getattr(args, "lanes", 3),
+            condition=getattr(args, "condition", "default"),
         )
     except ValueError as exc:  # bad numbers on the command line
         print(f"highd2sumo synth: error: {exc}", file=sys.stderr)
@@ -662,10 +773,11 @@ def run(args) -> int:
     dt = time.perf_counter() - t0
     data = Path(args.out) / "data"
     print(
-        f"highd2sumo synth: wrote {len(written)} recordings ({args.minutes:g} min each, seed {args.seed}) "
+        f"highd2sumo synth: wrote {len(written)} {getattr(args, 'condition', 'default')} recordings "
+        f"({args.minutes:g} min each, seed {args.seed}) "
         f"to {data} in {dt:.1f} s"
     )
     return 0
 
 
-__all__ = ["generate", "run", "plan_recording", "simulate_recording", "overlapping_pairs", "RecordingPlan"]
+__all__ = ["generate", "run", "plan_recording", "Condition", "CONDITIONS", "get_condition", "simulate_recording", "overlapping_pairs", "RecordingPlan"]

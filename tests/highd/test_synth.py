@@ -263,6 +263,46 @@ def test_densities_and_markings_vary_across_recordings():
         synth.plan_recording(1, 5.0, 1, lanes=4)
 
 
+def test_conditions_scale_only_the_demand():
+    for r in range(1, 13):
+        base = synth.plan_recording(r, 5.0, 2026)
+        assert base.condition is synth.CONDITIONS["default"]
+        for name in ("dense", "congested"):
+            other = synth.plan_recording(r, 5.0, 2026, condition=name)
+            cond = synth.CONDITIONS[name]
+            # the same draws: road, calendar and truck shares are the default's
+            assert (other.upper_markings, other.speed_limit, other.start_time) == (
+                base.upper_markings, base.speed_limit, base.start_time)
+            assert [c.truck_share for c in other.carriageways] == [c.truck_share for c in base.carriageways]
+            per_lane = np.array([c.flow / 3 for c in other.carriageways])
+            assert (per_lane >= 0.85 * cond.flow_range[0] - 1e-9).all() and (per_lane <= cond.max_lane_flow).all()
+            assert per_lane.min() > max(c.flow / 3 for c in base.carriageways) * 0.9 or name == "congested"
+    assert synth.CONDITIONS["congested"].bottleneck is not None and synth.CONDITIONS["dense"].bottleneck is None
+    with pytest.raises(ValueError, match="unknown condition 'jam'"):
+        synth.plan_recording(1, 5.0, 1, condition="jam")
+
+
+def test_condition_configs_load(tmp_path):
+    from highd2sumo.splits import load_config
+
+    for name, condition in (("synthetic", "default"), ("synthetic-dense", "dense"),
+                            ("synthetic-congested", "congested")):
+        cfg = load_config(name, base=tmp_path)
+        assert cfg.synth is not None and cfg.synth.condition == condition
+        test = set(cfg.split("drl", "test"))
+        assert not test & set(cfg.split("predictor", "train")) and max(test) <= cfg.synth.recordings
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[dataset]\nname="x"\nhighd_dir="a"\nscenario_dir="b"\n[synth]\ncondition="jam"\n'
+                   '[splits.drl]\ntest=[1]\n')
+    with pytest.raises(ValueError, match="bad.toml: \\[synth\\] condition must be one of"):
+        load_config(bad)
+    bad.write_text(bad.read_text().replace('condition="jam"', 'speed=3'))
+    with pytest.raises(ValueError, match="unknown keys \\['speed'\\]"):
+        load_config(bad)
+    with pytest.raises(SystemExit):  # argparse refuses an unknown condition
+        cli_main(["synth", "--out", str(tmp_path), "--condition", "jam"])
+
+
 def test_writer_neighbours_on_hand_made_frame():
     # direction 2 (drives +x), lane markings 24/28/32/36 -> lanes 6 (top), 7, 8
     kin = pd.DataFrame(
@@ -342,3 +382,40 @@ def test_short_headways_and_cut_ins(rec):
     d = meta.set_index("id")["drivingDirection"]
     cut, _, _ = stats.new_follower_headways(tracks, d)
     assert len(cut) >= 3 and (cut > 0).all()
+
+
+class _FakeSumo:
+    """The two libsumo calls the memory effect makes, on a fixed set of vehicles."""
+
+    def __init__(self, speeds):
+        self.speeds = speeds
+        self.taus = {}
+        self.vehicle = self
+
+    def getIDList(self):  # noqa: N802
+        return tuple(self.speeds)
+
+    def getSpeed(self, vid):  # noqa: N802
+        return self.speeds[vid]
+
+    def setTau(self, vid, tau):  # noqa: N802
+        self.taus[vid] = tau
+
+
+def test_memory_lengthens_gaps_in_slow_traffic_only():
+    tau0 = np.array([0.8, 1.0, 1.2])
+    mem = synth._Memory(tau0)
+    fake = _FakeSumo({"0": 0.0, "1": synth.MEMORY_SPEED * 1.2, "2": synth.MEMORY_SPEED / 2})
+    mem.update(fake)
+    k = synth.MEMORY_EVERY / synth.MEMORY_TIME
+    f = synth.JAM_GAP_FACTOR
+    level0, level2 = 1 - k, 1 + (0.5 - 1) * k  # one relaxation step from 1 towards 0 and 0.5
+    assert mem.level == pytest.approx([level0, 1.0, level2])
+    # vehicle 1 drives faster than MEMORY_SPEED: its calibrated gap is never touched; vehicle 2's first
+    # change (1.2 * 0.8 * 0.5 / 60 = 0.008 s) is below the 0.01 s worth a call
+    assert set(fake.taus) == {"0"} and fake.taus["0"] == pytest.approx(0.8 * (f + (1 - f) * level0))
+    for _ in range(2000):  # converged: standing -> f * tau0, half the speed -> (f + (1 - f) / 2) * tau0
+        mem.update(fake)
+    assert fake.taus["0"] == pytest.approx(f * 0.8, abs=0.011)
+    assert fake.taus["2"] == pytest.approx((f + (1 - f) * 0.5) * 1.2, abs=0.011)
+    assert "1" not in fake.taus and mem.tau[1] == 1.0
