@@ -19,6 +19,7 @@ COMMANDS = {
     "results": ("pdrl.experiments.results", "rebuild the tables and figures from a per-episode file"),
     "report": ("pdrl.experiments.report", "the results page of a sweep, beside the paper's Table II"),
     "demo": ("pdrl.experiments.demo", "the whole pipeline at a small budget (make demo)"),
+    "conditions": ("pdrl.experiments.conditions", "the agents and rule drivers in the default, dense and congested traffic"),
 }
 
 
