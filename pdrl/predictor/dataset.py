@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -353,9 +354,16 @@ def load_split(
     cache: bool = True,
     verbose: bool = False,
 ) -> SampleSet:
-    """The samples of ``[splits.predictor].<split>`` of scenario config ``config``, cached."""
+    """The samples of ``[splits.predictor].<split>`` of scenario config ``config``, cached.
+
+    ``config`` may join several configs with ``+`` (``synthetic+synthetic-dense``): their samples,
+    concatenated (a predictor trained on a mix of traffic conditions)."""
     from pdrl.paths import project_root
 
+    if "+" in str(config) and not str(config).endswith(".toml"):
+        parts = [c for c in str(config).split("+") if c]
+        sets = [load_split(c, split, root=root, dcfg=dcfg, cache=cache, verbose=verbose) for c in parts]
+        return concat_samples(sets, parts)
     root = project_root() if root is None else Path(root)
     cfg = load_config(config, base=root)
     scenes = scenes_of_split(cfg.scenario_dir, cfg.split("predictor", split))
@@ -375,6 +383,28 @@ def load_split(
             # numpy's stub lets **kwds reach the allow_pickle: bool parameter
             np.savez_compressed(fh, **_to_arrays(ss))  # type: ignore[arg-type]
     return ss
+
+
+_ROW_FIELDS = ("id", "x", "y", "speed", "vy", "length", "width", "lane")
+_SAMPLE_FIELDS = ("label", "ttlc", "lanes", "frame")
+
+
+def concat_samples(sets: Sequence[SampleSet], names: Sequence[str]) -> SampleSet:
+    """One sample set of several (their rows, instants and scenes renumbered); scene names get the
+    prefix ``NAME/`` of the set they came from."""
+    if not sets or len(sets) != len(names):
+        raise ValueError("concat_samples: need one name per sample set, and at least one set")
+    row_off = np.cumsum([0] + [s.x.size for s in sets[:-1]])
+    scene_off = np.cumsum([0] + [len(s.scene_names) for s in sets[:-1]])
+    starts = [s.frame_start[:-1] + off for s, off in zip(sets, row_off, strict=True)]
+    out = {k: np.concatenate([getattr(s, k) for s in sets]) for k in _ROW_FIELDS + _SAMPLE_FIELDS}
+    return SampleSet(
+        frame_start=np.concatenate(starts + [np.asarray([sum(s.x.size for s in sets)], np.int64)]),
+        rows=np.concatenate([s.rows + off for s, off in zip(sets, row_off, strict=True)]),
+        scene=np.concatenate([s.scene + off for s, off in zip(sets, scene_off, strict=True)]),
+        scene_names=[f"{n}/{name}" for s, n in zip(sets, names, strict=True) for name in s.scene_names],
+        **out,
+    )
 
 
 def _to_arrays(ss: SampleSet) -> dict[str, np.ndarray]:

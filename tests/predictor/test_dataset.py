@@ -113,3 +113,27 @@ def test_window_shift_moves_the_picture(hand_scene):
     # one row down
     moved = ss.bev(idx, cfg, shift=np.tile([3.0 / cfg.px_per_m_x, 1.0 / cfg.px_per_m_y], (idx.size, 1)))
     np.testing.assert_array_equal(moved[:, :, 1:, : cfg.cols - 3], base[:, :, :-1, 3:])
+
+
+def test_a_mix_of_configs_concatenates_their_samples(hand_scene, tmp_path):
+    from pdrl.predictor import bev as bevmod
+    from pdrl.predictor.dataset import concat_samples
+
+    for r in (2, 3):
+        t = toytraffic.simulate(seconds=30, seed=r)
+        toytraffic.write_scene(hand_scene / f"{r:02d}-d2", t, recording=r, direction=2, lanes=3)
+    a = toytraffic.write_config(tmp_path / "a.toml", hand_scene, train=[1], validation=[3], test=[2])
+    b = toytraffic.write_config(tmp_path / "b.toml", hand_scene, train=[2], validation=[3], test=[1])
+    sa, sb = load_split(a, "train", root=tmp_path), load_split(b, "train", root=tmp_path)
+    mix = concat_samples([sa, sb], ["a", "b"])
+    assert len(mix) == len(sa) + len(sb) and mix.scene_names == ["a/01-d2", "b/02-d2"]
+    np.testing.assert_array_equal(mix.class_counts(), sa.class_counts() + sb.class_counts())
+    # every sample's inputs are those it had in its own set
+    cfg = bevmod.BevConfig(frames=sa.rows.shape[1])
+    na = len(sa)
+    np.testing.assert_array_equal(mix.state(), np.concatenate([sa.state(), sb.state()]))
+    np.testing.assert_array_equal(mix.bev(np.arange(na, len(mix)), cfg), sb.bev(np.arange(len(sb)), cfg))
+    np.testing.assert_array_equal(mix.bev(np.arange(na), cfg), sa.bev(np.arange(na), cfg))
+    assert list(mix.scene[na:]) == [1] * len(sb)
+    with pytest.raises(ValueError, match="one name per sample set"):
+        concat_samples([sa], ["a", "b"])
