@@ -748,7 +748,9 @@ def run(args) -> int:
         _print(console, tabs)
         done.append((label, root, total, tabs))
     summaries = [(label, s) for label, _, total, _ in done if (s := flow_summary(total)) is not None]
-    compare = [traffic_flow.comparison_table(summaries)] if len(folders) > 1 and summaries else []
+    all_cells = [total.flow_cells for _, _, total, _ in done if len(total.flow_cells)]
+    pooled = traffic_flow.critical_density(pd.concat(all_cells, ignore_index=True)) if all_cells else None
+    compare = [traffic_flow.comparison_table(summaries, pooled)] if len(folders) > 1 and summaries else []
     if compare:
         console.rule("all folders")
         _print(console, compare)

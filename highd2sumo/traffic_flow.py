@@ -589,10 +589,17 @@ def flow_table(s: FlowSummary) -> tuple[str, list[str], list[list[str]]]:
     return FLOW_TITLE, ["quantity", "value", "published"], flow_rows(s)
 
 
-def comparison_table(summaries: Sequence[tuple[str, FlowSummary]]) -> tuple[str, list[str], list[list[str]]]:
-    """The traffic-flow rows of several folders side by side."""
+def comparison_table(
+    summaries: Sequence[tuple[str, FlowSummary]], pooled: CriticalDensity | None = None
+) -> tuple[str, list[str], list[list[str]]]:
+    """The traffic-flow rows of several folders side by side; ``pooled``: the critical density of all
+    their lane cells together (the free-flow and the congested branch on one diagram)."""
     cols = [flow_rows(s) for _, s in summaries]
     rows = [[r[0], *(c[i][1] for c in cols), r[2]] for i, r in enumerate(cols[0])]
+    if pooled is not None:
+        value = f"{pooled.density:.1f}" if np.isfinite(pooled.density) else f"none: {pooled.reason}"
+        rows.append(["critical density, all folders' lane cells pooled (veh/km/lane)",
+                     *([value] + [""] * (len(summaries) - 1)), "20-35"])
     return "Traffic flow by folder", ["quantity", *(name for name, _ in summaries), "published"], rows
 
 

@@ -227,3 +227,12 @@ def test_stats_on_several_labelled_folders(root, tmp_path, capsys):
     text = md.read_text()
     assert "| quantity | first | second | published |" in text
     assert f"## first: `{root}`" in text and f"## second: `{root}`" in text
+    assert "critical density, all folders' lane cells pooled" in text  # the branches of all folders together
+
+
+def test_pooled_critical_density_row():
+    free = pd.DataFrame({"density": np.repeat([5.0, 10.0, 15.0], 6), "flow": np.repeat([800.0, 1500.0, 2000.0], 6)})
+    jam = pd.DataFrame({"density": np.repeat([30.0, 50.0], 6), "flow": np.repeat([1200.0, 900.0], 6)})
+    pooled = tf.critical_density(pd.concat([free, jam], ignore_index=True))
+    assert pooled.density == pytest.approx(16.25) and pooled.flow == pytest.approx(2000.0)  # bin [15, 17.5)
+    assert np.isnan(tf.critical_density(free).density)  # the free branch alone has no peak
