@@ -35,3 +35,30 @@ def test_demo_ci_preset_runs_the_whole_pipeline(tmp_path):
     assert "12.73 / 10.84 (17.4)" in page and "## Trained on replay, tested on reactive traffic" in page
     cmp = pd.read_csv(tmp_path / "results/ci/report/comparison.csv").set_index("variant")
     assert cmp.loc["averaged", "base"] == table2.loc["averaged", "base"]
+
+
+def test_an_interrupted_predictor_is_trained_again(tmp_path, monkeypatch):
+    """A best.pt without the finished run's test report (a training killed after some epochs) is moved aside,
+    not reused: the grid's predicted-state agents must read the preset's predictor."""
+    from pdrl.experiments import demo
+    from pdrl.predictor import cli as predictor_cli
+
+    cfg = demo.DemoConfig(runs_dir=str(tmp_path / "runs"))
+    run = tmp_path / "runs" / "predictor"
+    run.mkdir(parents=True)
+    (run / "best.pt").write_bytes(b"epoch 3")
+    calls = []
+
+    def train(argv):  # stands in for the training run (test_demo_ci_preset_runs_the_whole_pipeline runs it)
+        calls.append(argv)
+        out = Path(argv[argv.index("--run-dir") + 1])
+        (out / "eval_test").mkdir(parents=True)
+        (out / "best.pt").write_bytes(b"finished")
+        (out / "eval_test" / "report.md").write_text("report")
+        return 0
+
+    monkeypatch.setattr(predictor_cli, "main", train)
+    assert demo.train_predictor(cfg).read_bytes() == b"finished" and len(calls) == 1
+    aside = [p for p in (tmp_path / "runs").iterdir() if p.name.startswith("predictor.interrupted-")]
+    assert len(aside) == 1 and (aside[0] / "best.pt").read_bytes() == b"epoch 3"  # kept, not deleted
+    assert demo.train_predictor(cfg).read_bytes() == b"finished" and len(calls) == 1  # finished: reused

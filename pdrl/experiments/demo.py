@@ -129,9 +129,14 @@ def train_predictor(cfg: DemoConfig) -> Path:
 
     run_dir = Path(cfg.runs_dir) / "predictor"
     ckpt = run_dir / "best.pt"
-    if ckpt.exists():
+    done = run_dir / "eval_test" / "report.md"  # written after the last epoch (--evaluate)
+    if ckpt.exists() and done.exists():
         print(f"predictor: reusing {ckpt}")
         return ckpt
+    if run_dir.exists():  # an interrupted training: its best.pt is not the preset's predictor
+        aside = run_dir.with_name(f"predictor.interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
+        run_dir.rename(aside)
+        print(f"predictor: {run_dir} has no finished training (no {done.name}); moved it to {aside}, training again")
     argv = ["train", "--config", cfg.scenario, "--seed", "0", "--max-minutes", str(cfg.predictor_minutes),
             "--run-dir", str(run_dir), "--evaluate"]
     if cfg.predictor_epochs is not None:
