@@ -1,11 +1,13 @@
 """`pdrl demo --preset ci`: the whole demo pipeline at a tiny budget, in a fresh folder."""
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,3 +64,34 @@ def test_an_interrupted_predictor_is_trained_again(tmp_path, monkeypatch):
     aside = [p for p in (tmp_path / "runs").iterdir() if p.name.startswith("predictor.interrupted-")]
     assert len(aside) == 1 and (aside[0] / "best.pt").read_bytes() == b"epoch 3"  # kept, not deleted
     assert demo.train_predictor(cfg).read_bytes() == b"finished" and len(calls) == 1  # finished: reused
+
+
+def test_the_preset_predictor_is_published_and_reused_from_there(tmp_path, monkeypatch):
+    """With predictor_published the finished predictor is copied there with a manifest and read from there
+    (a fresh clone with the committed folder trains nothing); a checkpoint there that does not match its
+    manifest is refused and left as it is."""
+    from pdrl.experiments import demo
+    from pdrl.predictor import cli as predictor_cli
+
+    monkeypatch.chdir(tmp_path)
+    cfg = demo.DemoConfig(runs_dir="runs", predictor_published="shelf/predictor")
+    calls = []
+
+    def train(argv):
+        calls.append(argv)
+        out = Path(argv[argv.index("--run-dir") + 1])
+        (out / "eval_test").mkdir(parents=True)
+        (out / "best.pt").write_bytes(b"finished")
+        (out / "eval_test" / "report.md").write_text("report")
+        return 0
+
+    monkeypatch.setattr(predictor_cli, "main", train)
+    path = demo.train_predictor(cfg)
+    assert path == Path("shelf/predictor/best.pt") and not path.is_absolute()  # the cells' configs name it so
+    assert path.read_bytes() == b"finished" and (path.parent / "report.md").read_text() == "report"
+    shutil.rmtree("runs")  # a fresh clone: only the published folder
+    assert demo.train_predictor(cfg) == path and len(calls) == 1
+    path.write_bytes(b"changed")
+    with pytest.raises(ValueError, match="sha256"):
+        demo.train_predictor(cfg)
+    assert path.read_bytes() == b"changed" and len(calls) == 1

@@ -57,6 +57,8 @@ Q_NET = "q_net."
 MANIFEST = "manifest.json"
 WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
+TRAINING_LOG_FILE = "training.csv.gz"
+"""A published agent's training log (episode, timesteps, score, loss), gzip without a timestamp."""
 FORMAT = "pdrl-agent"
 FORMAT_VERSION = 1
 _SHA256 = re.compile(r"[0-9a-f]{64}")

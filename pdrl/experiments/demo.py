@@ -63,6 +63,14 @@ class DemoConfig:
     """Where the evaluation writes its tables and figures."""
     workers: int = 2
     """Parallel worker processes for training and evaluation."""
+    published: str | None = None
+    """Folder of published agents (``pdrl publish``): a cell published there counts as trained, and
+    every cell trained is published there as soon as it finishes, so a grid too long for one machine
+    session grows across sessions by committing the folder. None: run folders only."""
+    predictor_published: str | None = None
+    """Folder the preset's predictor is published to (its best.pt, test report and a manifest with the
+    sha256) and reused from; the cells read it by this relative path, so published agents of the
+    ``predicted`` state find it in a fresh clone. None: the predictor stays in RUNS_DIR/predictor."""
     eval_keep: str | None = None
     """Where the evaluation keeps its finished test episodes for later evaluations (``pdrl evaluate``'s
     ``keep``); None: its own output folder, cleared when it is done. ``--seeds`` sets it to the whole
@@ -87,6 +95,8 @@ PRESETS: dict[str, DemoConfig] = {
         runs_dir="runs/reproduce",
         out="results/reproduce",
         report="docs/results",
+        published="docs/results/agents",
+        predictor_published="docs/results/predictor",
     ),
     "ci": DemoConfig(
         scenario="tiny",
@@ -123,16 +133,68 @@ def prepare_data(cfg: DemoConfig) -> Path:
     return Path(scen.scenario_dir)
 
 
+PREDICTOR_MANIFEST = "manifest.json"
+PREDICTOR_FORMAT = "pdrl-predictor"
+
+
+def published_predictor(folder: Path) -> Path | None:
+    """The published predictor's best.pt when its sha256 is the manifest's; None when there is none;
+    a ValueError naming the file when it does not match (it is not replaced)."""
+    ckpt, manifest = folder / "best.pt", folder / PREDICTOR_MANIFEST
+    if not manifest.exists():
+        if ckpt.exists():
+            raise ValueError(f"{ckpt}: a predictor checkpoint without {manifest.name}; move it away to train and "
+                             "publish the preset's predictor")
+        return None
+    from pdrl.agents.weights import sha256_hex
+
+    try:
+        meta = json.loads(manifest.read_text())
+        want = meta["checkpoint_sha256"] if meta.get("format") == PREDICTOR_FORMAT else None
+    except (OSError, ValueError, KeyError, TypeError):
+        want = None
+    if not isinstance(want, str):
+        raise ValueError(f"{manifest}: not a published predictor manifest (format {PREDICTOR_FORMAT!r}, "
+                         "checkpoint_sha256)")
+    if not ckpt.exists() or sha256_hex(ckpt.read_bytes()) != want:
+        raise ValueError(f"{ckpt}: missing or its sha256 is not {want[:16]}... ({manifest}); refused")
+    return ckpt
+
+
+def publish_predictor(run_dir: Path, folder: Path, scenario: str) -> Path:
+    """Copy a finished predictor training's best.pt and test report into ``folder`` with a manifest
+    (sha256, size, scenario, commit, CPU); the folder appears whole or not at all."""
+    from highd2sumo.atomic import atomic_dir
+    from pdrl.agents.weights import sha256_hex
+    from pdrl.experiments.train import cpu_model, git_commit
+
+    data = (run_dir / "best.pt").read_bytes()
+    meta = {"format": PREDICTOR_FORMAT, "checkpoint": "best.pt", "checkpoint_sha256": sha256_hex(data),
+            "checkpoint_bytes": len(data), "scenario": scenario, "seed": 0, "training_commit": git_commit(),
+            "cpu_model": cpu_model(), "test_report": "report.md"}
+    with atomic_dir(folder) as tmp:
+        (tmp / "best.pt").write_bytes(data)
+        (tmp / "report.md").write_bytes((run_dir / "eval_test" / "report.md").read_bytes())
+        (tmp / PREDICTOR_MANIFEST).write_text(json.dumps(meta, indent=2) + "\n")
+    return folder / "best.pt"
+
+
 def train_predictor(cfg: DemoConfig) -> Path:
-    """Train the predictor once per preset; reuse its checkpoint afterwards."""
+    """Train the predictor once per preset; reuse its checkpoint afterwards (the published one, with
+    ``cfg.predictor_published``)."""
     from pdrl.predictor import cli as predictor_cli
 
+    if cfg.predictor_published is not None:
+        published = published_predictor(Path(cfg.predictor_published))
+        if published is not None:
+            print(f"predictor: reusing the published {published}")
+            return published
     run_dir = Path(cfg.runs_dir) / "predictor"
     ckpt = run_dir / "best.pt"
     done = run_dir / "eval_test" / "report.md"  # written after the last epoch (--evaluate)
     if ckpt.exists() and done.exists():
         print(f"predictor: reusing {ckpt}")
-        return ckpt
+        return _published(cfg, run_dir, ckpt)
     if run_dir.exists():  # an interrupted training: its best.pt is not the preset's predictor
         aside = run_dir.with_name(f"predictor.interrupted-{time.strftime('%Y%m%d-%H%M%S')}")
         run_dir.rename(aside)
@@ -144,7 +206,15 @@ def train_predictor(cfg: DemoConfig) -> Path:
     rc = predictor_cli.main(argv)
     if rc or not ckpt.exists():
         raise RuntimeError(f"predictor training failed (exit {rc}); see {run_dir}")
-    return ckpt
+    return _published(cfg, run_dir, ckpt)
+
+
+def _published(cfg: DemoConfig, run_dir: Path, ckpt: Path) -> Path:
+    if cfg.predictor_published is None:
+        return ckpt
+    path = publish_predictor(run_dir, Path(cfg.predictor_published), cfg.scenario)
+    print(f"predictor: published to {path.parent}/")
+    return path
 
 
 def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
@@ -170,8 +240,11 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
     argv += ["--episodes", str(cfg.episodes)] if cfg.episodes is not None else ["--timesteps", str(cfg.timesteps)]
     if cfg.learning_starts is not None:
         argv += ["--set", f"agent.learning_starts={cfg.learning_starts}"]
-    if checkpoint is not None:
-        argv += ["--predictor-checkpoint", str(checkpoint.resolve())]
+    if checkpoint is not None:  # a published predictor by its relative path: the cells' configs name it
+        where = checkpoint if cfg.predictor_published is not None else checkpoint.resolve()
+        argv += ["--predictor-checkpoint", str(where)]
+    if cfg.published is not None:
+        argv += ["--published", cfg.published]
     return sweep.main(argv)
 
 

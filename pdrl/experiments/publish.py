@@ -7,9 +7,11 @@ One folder per run, named as the run (docs/agents.md, "Published agents"):
   float32), all a greedy policy needs; tens to a few hundred kB;
 - ``config.json``: the run's config, byte for byte (variant and switches, network sizes, state
   mode, traffic, env options: what evaluation rebuilds the policy and the env from);
+- ``training.csv.gz``: the training log's episode, timesteps, score and loss columns (the page's
+  loss and score figures), gzip without a timestamp;
 - ``manifest.json``: what the agent is (variant, state, seed, network), where it comes from
   (training episodes and timesteps, commit, CPU model, the source model's sha256) and the sha256
-  and size of the two other files, checked before either is read.
+  and size of the other files, checked before any is read.
 
 ``pdrl evaluate OUT/<run>`` evaluates such a folder as it evaluates the run (the same rows in
 ``episodes.csv`` and ``runs.csv`` on the same kind of CPU); a folder whose files do not match its
@@ -19,6 +21,7 @@ manifest is refused.
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import math
 import platform
@@ -36,8 +39,10 @@ from pdrl.agents.weights import (
     FORMAT,
     FORMAT_VERSION,
     MANIFEST,
+    TRAINING_LOG_FILE,
     WEIGHTS,
     ModelFileError,
+    checked_bytes,
     q_net_state,
     read_manifest,
     safetensors_bytes,
@@ -55,6 +60,7 @@ from pdrl.experiments.runs import (
 from pdrl.experiments.train import cpu_model, git_commit
 
 DEFAULT_OUT = "docs/results/agents"
+LOG_COLUMNS = ("episode", "timesteps", "score", "loss")
 
 
 def _version(dist: str) -> str | None:
@@ -95,15 +101,31 @@ def _training(run: RunInfo) -> dict[str, Any]:
     }
 
 
-def agent_files(run: RunInfo) -> tuple[bytes, bytes, dict[str, Any], dict[str, th.Tensor]]:
-    """(weights, config, manifest, the Q-network's tensors) of the run's published folder; the model is
-    loaded as evaluation loads it (no unpickling, checked against the config)."""
+def training_log_bytes(run: RunInfo) -> bytes | None:
+    """The run's training log (episode, timesteps, score, loss) as gzip'd CSV, the same bytes for the
+    same log; a published folder passes on its own; None without a log."""
+    if (run.run_dir / MANIFEST).exists():
+        manifest = read_manifest(run.run_dir)
+        if not isinstance(manifest.get("training_log_sha256"), str):
+            return None
+        return checked_bytes(run.run_dir / TRAINING_LOG_FILE, manifest["training_log_sha256"])
+    log = read_training_log(run.run_dir)
+    if log.empty:
+        return None
+    text = log[list(LOG_COLUMNS)].to_csv(index=False, float_format="%.6g", lineterminator="\n")
+    return gzip.compress(text.encode(), compresslevel=9, mtime=0)
+
+
+def agent_files(run: RunInfo) -> tuple[bytes, bytes, bytes | None, dict[str, Any], dict[str, th.Tensor]]:
+    """(weights, config, training log, manifest, the Q-network's tensors) of the run's published folder;
+    the model is loaded as evaluation loads it (no unpickling, checked against the config)."""
     policy = load_policy(run)
     agent = agent_config(run)
     state = q_net_state(policy)
     # one metadata key: safetensors writes the metadata map in no fixed order, and the bytes must repeat
     weights = safetensors_bytes(state, {"format": FORMAT})
     config = (run.run_dir / RUN_CONFIG).read_bytes()
+    log = training_log_bytes(run)
     ckpt = dict(run.env_kwargs).get("predictor_checkpoint")
     ckpt_path = Path(str(ckpt)) if ckpt is not None else None
     manifest: dict[str, Any] = {
@@ -130,13 +152,15 @@ def agent_files(run: RunInfo) -> tuple[bytes, bytes, dict[str, Any], dict[str, t
         "weights_bytes": len(weights),
         "config_file": CONFIG,
         "config_sha256": sha256_hex(config),
+        "training_log_file": None if log is None else TRAINING_LOG_FILE,
+        "training_log_sha256": None if log is None else sha256_hex(log),
         "predictor_checkpoint": None if ckpt_path is None else str(ckpt_path),
         "predictor_checkpoint_sha256": (sha256_hex(ckpt_path.read_bytes())
                                         if ckpt_path is not None and ckpt_path.is_file() else None),
         "published_with": {"commit": git_commit(), "cpu_model": cpu_model(), "python": platform.python_version(),
                            "torch": _version("torch"), "safetensors": _version("safetensors")},
     }
-    return weights, config, manifest, state
+    return weights, config, log, manifest, state
 
 
 def publish(run_dirs: Sequence[str | Path], out: str | Path = DEFAULT_OUT, *, model: str = "best",
@@ -156,11 +180,13 @@ def publish(run_dirs: Sequence[str | Path], out: str | Path = DEFAULT_OUT, *, mo
                 raise FileExistsError(f"{out / n} exists; pass --force to overwrite it")
     files = [agent_files(r) for r in runs]
     written = []
-    for run, (weights, config, manifest, state) in zip(runs, files, strict=True):
+    for run, (weights, config, log, manifest, state) in zip(runs, files, strict=True):
         target = out / run.name
         with atomic_dir(target, force=force) as tmp:
             (tmp / WEIGHTS).write_bytes(weights)
             (tmp / CONFIG).write_bytes(config)
+            if log is not None:
+                (tmp / TRAINING_LOG_FILE).write_bytes(log)
             (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
         back = q_net_state(load_policy(read_run(target)))  # as evaluation will read it
         if back.keys() != state.keys() or any(not v.equal(back[k]) for k, v in state.items()):

@@ -4,7 +4,7 @@ training log, and finding the runs of a grid cell.
 A run directory holds ``config.json`` (:class:`pdrl.experiments.train.TrainConfig` as a dict),
 ``best_model.zip`` / ``final_model.zip`` (stable-baselines3 zips of ``PDRLDQN.save``) and
 ``episodes.csv`` (one row per training episode). A published agent's folder (``pdrl publish``:
-``manifest.json``, ``config.json``, ``model.safetensors``) reads like a run directory.
+``manifest.json``, ``config.json``, ``model.safetensors``, ``training.csv.gz``) reads like a run directory.
 
 Loading a model never unpickles anything (:mod:`pdrl.agents.weights`): the policy is rebuilt from
 the run's JSON config and the env's spaces, and only its tensors are read from the file.
@@ -12,6 +12,8 @@ the run's JSON config and the env's spaces, and only its tensors are read from t
 
 from __future__ import annotations
 
+import gzip
+import io
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -25,6 +27,7 @@ from gymnasium import spaces
 from pdrl.agents import AgentConfig, PDRLPolicy
 from pdrl.agents.weights import (
     MANIFEST,
+    TRAINING_LOG_FILE,
     WEIGHTS,
     ModelFileError,
     build_policy,
@@ -276,6 +279,8 @@ def read_training_log(run_dir: str | Path) -> pd.DataFrame:
     there was no update yet); empty when the run has no log."""
     path = Path(run_dir) / TRAINING_LOG
     cols = ["episode", "timesteps", "score", "loss"]
+    if not path.exists() and (Path(run_dir) / MANIFEST).exists():
+        return read_published_log(Path(run_dir))
     if not path.exists() or path.stat().st_size == 0:
         return pd.DataFrame(columns=cols)
     df = pd.read_csv(path)
@@ -285,3 +290,16 @@ def read_training_log(run_dir: str | Path) -> pd.DataFrame:
     if "timesteps" not in df.columns:
         df["timesteps"] = np.nan
     return df[cols].apply(pd.to_numeric, errors="coerce")
+
+
+def read_published_log(folder: Path) -> pd.DataFrame:
+    """A published agent's training log (``training.csv.gz``), checked against its manifest; empty
+    when the agent was published without one."""
+    manifest = read_manifest(folder)
+    want = manifest.get("training_log_sha256")
+    path = folder / TRAINING_LOG_FILE
+    if not isinstance(want, str):
+        return pd.DataFrame(columns=["episode", "timesteps", "score", "loss"])
+    data = checked_bytes(path, want)
+    df = pd.read_csv(io.BytesIO(gzip.decompress(data)))
+    return df[["episode", "timesteps", "score", "loss"]].apply(pd.to_numeric, errors="coerce")

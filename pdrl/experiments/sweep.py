@@ -28,6 +28,7 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.agents import AgentConfig, canonical_variant, variant_names
 from pdrl.agents.callbacks import find_checkpoint
+from pdrl.agents.weights import MANIFEST
 from pdrl.envs.config import STATE_MODES, TRAFFIC_MODES, StateMode, TrafficMode, check_modes
 from pdrl.envs.rules import RULES, rule_name
 from pdrl.experiments.evaluate import (
@@ -59,6 +60,9 @@ class TrainSpec:
     """Scenario config name or TOML path; None: the trainer's default."""
     extra: tuple[tuple[str, Any], ...] = ()
     """Further config fields for the trainer (sorted (name, value) pairs)."""
+    published: str | None = None
+    """Folder of published agents: one of this cell counts as trained, and the cell is published
+    there once trained (``pdrl publish``); None: run folders only."""
 
     @property
     def budget(self) -> int | None:
@@ -74,15 +78,33 @@ def train_spec(spec: TrainSpec, reuse: bool = True) -> str:
     import torch
 
     torch.set_num_threads(1)
+    run_dir: Path | None = None
     if reuse:
         done, unfinished = existing_runs(spec)
         if done:
-            return str(done[-1])
-        if unfinished:
-            resumed = _resume(unfinished[-1])
-            if resumed is not None:
-                return str(resumed)
-    return str(train_new(spec))
+            run_dir = done[-1]
+        elif unfinished:
+            run_dir = _resume(unfinished[-1])
+    if run_dir is None:
+        run_dir = train_new(spec)
+    return str(publish_cell(run_dir, spec))
+
+
+def publish_cell(run_dir: Path, spec: TrainSpec) -> Path:
+    """The cell's published folder (written now if it is not there yet), or ``run_dir`` without
+    ``spec.published``."""
+    if spec.published is None or is_published(run_dir):
+        return run_dir
+    from pdrl.experiments.publish import publish
+
+    target = Path(spec.published) / run_dir.name
+    if target.exists():  # published by an earlier sweep of another config: not this cell's
+        raise RuntimeError(f"sweep: {target} exists but is not the published agent of {run_dir}; move it away")
+    return publish([run_dir], spec.published)[0]
+
+
+def is_published(run_dir: Path) -> bool:
+    return (run_dir / MANIFEST).exists()
 
 
 def train_new(spec: TrainSpec) -> Path:
@@ -117,15 +139,19 @@ def train_new(spec: TrainSpec) -> Path:
 def existing_runs(spec: TrainSpec) -> tuple[list[Path], list[Path]]:
     """(finished, unfinished) run directories of ``spec``'s cell under ``spec.runs_dir``, oldest
     first: same variant, state, seed, traffic, budget and extra fields in config.json. Finished
-    means ``final_model.zip`` exists."""
-    root = Path(spec.runs_dir)
-    if not root.is_dir():
-        return [], []
+    means ``final_model.zip`` exists. Published agents of the cell in ``spec.published`` are
+    finished and come last (the one a sweep uses)."""
     done: list[Path] = []
     unfinished: list[Path] = []
-    for d in sorted(root.glob(f"*__*__{spec.state}__s{spec.seed}__*")):
+    pattern = f"*__*__{spec.state}__s{spec.seed}__*"
+    root = Path(spec.runs_dir)
+    for d in sorted(root.glob(pattern)) if root.is_dir() else []:
         if d.is_dir() and (d / "config.json").exists() and _same_cell(d, spec):
             (done if (d / "final_model.zip").exists() else unfinished).append(d)
+    shelf = Path(spec.published) if spec.published is not None else None
+    if shelf is not None and shelf.is_dir():
+        done += [d for d in sorted(shelf.glob(pattern))
+                 if d.is_dir() and is_published(d) and (d / "config.json").exists() and _same_cell(d, spec)]
     return done, unfinished
 
 
@@ -199,6 +225,10 @@ class SweepConfig:
     reuse: bool = True
     """Keep finished runs of a cell found in ``runs_dir`` (same config) and resume unfinished
     ones from their checkpoint; False trains every cell anew."""
+    published: str | None = None
+    """Folder of published agents (``pdrl publish``): a cell published there is not trained again, and
+    each cell is published there once trained, so the grid can grow across machines or sessions by
+    keeping (committing) that folder; the evaluation plays the published agents."""
 
     def __post_init__(self) -> None:
         for name in ("variants", "states", "seeds"):
@@ -217,7 +247,7 @@ class SweepConfig:
         """The grid, in a fixed order (variant, state, seed)."""
         return [TrainSpec(variant=v, state=s, seed=k, traffic=self.traffic, timesteps=self.timesteps,
                              episodes=self.episodes, runs_dir=self.runs_dir, scenario=self.scenario,
-                             extra=self._extra(s))
+                             extra=self._extra(s), published=self.published)
                 for v, s, k in itertools.product(self.variants, self.states, self.seeds)]
 
     def check_runnable(self) -> None:
@@ -365,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retrain", action="store_true",
                    help="train every cell anew (default: keep finished runs of the same config found in "
                         "--runs-dir and resume unfinished ones from their checkpoint)")
+    p.add_argument("--published", default=None, metavar="DIR",
+                   help="folder of published agents: a cell published there is not trained again, and each cell "
+                        "is published there (pdrl publish) once trained; the evaluation plays the published agents")
     p.add_argument("--out", default="results", help="results folder (default results/)")
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="test episodes per run (default 100; 0 = every ego slot of the test split)")
@@ -399,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = SweepConfig(variants=args.variants, states=args.states, seeds=args.seeds, traffic=args.traffic,
                           timesteps=args.timesteps, episodes=args.episodes, runs_dir=args.runs_dir,
                           scenario=args.scenario, train_extra=tuple(sorted(args.set)), reuse=not args.retrain,
-                          predictor_checkpoint=args.predictor_checkpoint)
+                          predictor_checkpoint=args.predictor_checkpoint, published=args.published)
         rules = tuple(r for r in args.rule_based.split(",") if r)
         state = args.rule_state
         if state is None and any(RULES[rule_name(r)].reads_intentions for r in rules):

@@ -18,6 +18,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch as th
 from safetensors.torch import load_file
@@ -33,7 +34,7 @@ from pdrl.agents.weights import (
 )
 from pdrl.cli import main as pdrl_main
 from pdrl.experiments import evaluate, publish
-from pdrl.experiments.runs import load_agent, load_policy, read_run
+from pdrl.experiments.runs import load_agent, load_policy, read_run, read_training_log
 from pdrl.experiments.train import main as train_main
 
 TINY = "tests.agents.tiny_env:TinyHighway-v0"
@@ -249,7 +250,8 @@ def test_publish_writes_small_folders_that_read_back_as_their_runs(tiny_runs, tm
     assert len(capsys.readouterr().out.splitlines()) == len(dirs)
     for d in dirs:
         pub = out / d.name
-        assert sorted(p.name for p in pub.iterdir()) == ["config.json", "manifest.json", "model.safetensors"]
+        assert sorted(p.name for p in pub.iterdir()) == ["config.json", "manifest.json", "model.safetensors",
+                                                         "training.csv.gz"]
         assert (pub / "config.json").read_bytes() == (d / "config.json").read_bytes()
         m = json.loads((pub / MANIFEST).read_text())
         run, back = read_run(d), read_run(pub)
@@ -264,6 +266,12 @@ def test_publish_writes_small_folders_that_read_back_as_their_runs(tiny_runs, tm
         assert m["weights_sha256"] == sha256_hex(weights) and m["weights_bytes"] == len(weights) < 300_000
         assert m["source_model_sha256"] == sha256_hex((d / "best_model.zip").read_bytes())
         assert m["network"]["net_arch"] == [32, 32] and m["network"]["observation_shape"] == [6]
+        # the training log (the loss and score figures) reads back from the folder as from the run
+        want = read_training_log(d)
+        got = read_training_log(pub)
+        assert m["training_log_sha256"] == sha256_hex((pub / "training.csv.gz").read_bytes())
+        pd.testing.assert_frame_equal(got[["episode", "timesteps"]], want[["episode", "timesteps"]], check_dtype=False)
+        np.testing.assert_allclose(got[["score", "loss"]], want[["score", "loss"]], rtol=1e-5)
         # the same greedy policy as the SB3 zip, from the folder alone
         _same_q_net(load_policy(back), PDRLDQN.load(d / "best_model.zip", device="cpu"))
     # publishing again gives the same bytes; an existing folder needs --force
@@ -312,6 +320,15 @@ def test_a_tampered_published_folder_is_refused(tiny_runs, tmp_path, capsys):
     err_text = capsys.readouterr().err
     assert err_text.count("\n") == 1 and err_text.startswith(f"pdrl evaluate: error: {weights}: sha256 "), err_text
     assert not (out / "episodes.csv").exists()
+
+
+def test_a_tampered_training_log_is_refused(tiny_runs, tmp_path):
+    pub = _published(tiny_runs, tmp_path)
+    log = pub / "training.csv.gz"
+    _flip_byte(log, len(log.read_bytes()) - 12)
+    with pytest.raises(ModelFileError) as err:
+        read_training_log(pub)
+    assert "does not match manifest.json" in _one_line_error(err, log)
 
 
 def test_published_files_that_do_not_fit_are_refused(tiny_runs, tmp_path):

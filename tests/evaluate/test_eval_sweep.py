@@ -11,7 +11,7 @@ import pytest
 
 from pdrl.experiments import sweep
 from pdrl.experiments.sweep import SweepConfig, existing_runs, run_sweep
-from tests.evaluate.conftest import TIMESTEPS, TRAIN_EXTRA, eval_config
+from tests.evaluate.conftest import TIMESTEPS, TRAIN_EXTRA, eval_config, spec_for
 
 CELLS = dict(variants=("dqn",), states=("base", "ground_truth"), seeds=(1,))
 
@@ -57,6 +57,27 @@ def test_existing_runs_match_the_whole_cell(tmp_path, scenario, trained_runs):
     assert existing_runs(replace(spec, timesteps=TIMESTEPS + 1)) == ([], [])  # other budget: not this cell
     assert existing_runs(replace(spec, variant="double")) == ([], [])
     assert existing_runs(replace(spec, seed=7)) == ([], [])
+
+
+def test_published_cells_are_not_trained_again(tmp_path, scenario, trained_runs):
+    """A cell trained with ``published`` is published there at once; a later sweep whose run folders
+    are gone (a fresh clone with the committed folder) takes the published agent, trains nothing and
+    counts the cell as done."""
+    shelf = tmp_path / "agents"
+    local = Path(trained_runs[0])
+    spec = replace(spec_for("dqn", "base", 1, local.parent, scenario), published=str(shelf))
+    pub = Path(sweep.train_spec(spec))  # the finished run: published, not retrained
+    assert pub == shelf / local.name and (pub / "manifest.json").exists() and (pub / "training.csv.gz").exists()
+    assert existing_runs(spec)[0][-1] == pub
+    fresh = replace(spec, runs_dir=str(tmp_path / "gone"))
+    assert existing_runs(fresh) == ([pub], []) and sweep.cell_progress(fresh) == TIMESTEPS
+    assert Path(sweep.train_spec(fresh)) == pub and not (tmp_path / "gone").exists()
+    assert existing_runs(replace(fresh, seed=2)) == ([], [])  # another cell is not taken for it
+    # a folder of that name that is not this run's published agent is not overwritten
+    other = replace(spec_for("dqn", "base", 2, local.parent, scenario), published=str(tmp_path / "clash"))
+    (tmp_path / "clash" / Path(trained_runs[1]).name).mkdir(parents=True)
+    with pytest.raises(RuntimeError, match="move it away"):
+        sweep.train_spec(other)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None,
