@@ -174,7 +174,8 @@ def publish_predictor(run_dir: Path, folder: Path, scenario: str) -> Path:
             "cpu_model": cpu_model(), "test_report": "report.md"}
     with atomic_dir(folder) as tmp:
         (tmp / "best.pt").write_bytes(data)
-        (tmp / "report.md").write_bytes((run_dir / "eval_test" / "report.md").read_bytes())
+        for f in [run_dir / "eval_test" / "report.md", *sorted((run_dir / "eval_test").glob("*.png"))]:
+            (tmp / f.name).write_bytes(f.read_bytes())  # the report and its figures
         (tmp / PREDICTOR_MANIFEST).write_text(json.dumps(meta, indent=2) + "\n")
     return folder / "best.pt"
 
