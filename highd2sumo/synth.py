@@ -147,25 +147,36 @@ class Condition:
     """Simulated time before frame 1 (s)."""
     depart_pos: str | None = None
     """SUMO ``departPos`` for every vehicle; None: a point drawn in the first ENTRY_SPREAD m."""
+    entry_offset: float = 0.0
+    """Added to every vehicle's entry point (m along the road): vehicles enter in [offset, offset + ENTRY_SPREAD]
+    from the road's start. A queue that reaches the entry holds the vehicles waiting there outside the simulation,
+    so a later entry keeps SUMO's jam (the cost of making a congested recording) short."""
+    depart_speed: str = "max"
+    """SUMO ``departSpeed`` of every vehicle. "max" (the highest safe speed) drops a fifth to a third of a
+    dense demand at the entry, where a vehicle put into a moving stream at its own speed finds no gap (max-depart-
+    delay 30 s); "avg" (the lane's mean speed) lets it merge: measured on dense recording 1 (2,305 veh/h/lane
+    demand), 620 of 886 vehicles inserted and 1,520 veh/h/lane sustained for 5 min through the stretch with
+    "max", 701 and 1,860 with "avg" (docs/synthetic.md)."""
     memory: bool = False
     """Drivers lengthen their time gap in slow traffic (JAM_GAP_FACTOR, MEMORY_SPEED, MEMORY_TIME). Off for
     the default, whose recordings stay byte-identical to those the published grid was trained on."""
 
     def __post_init__(self) -> None:
         lo, hi = self.flow_range
-        if not 0 < lo <= hi or not self.max_lane_flow > 0 or not self.warmup >= 0:
-            raise ValueError(f"synth: condition {self.name!r}: need 0 < flow_range[0] <= [1], max_lane_flow > 0")
+        if not 0 < lo <= hi or not self.max_lane_flow > 0 or not self.warmup >= 0 or not self.entry_offset >= 0:
+            raise ValueError(f"synth: condition {self.name!r}: need 0 < flow_range[0] <= [1], max_lane_flow > 0, warmup >= 0, entry_offset >= 0")
 
 
 CONDITIONS: dict[str, Condition] = {
     "default": Condition("default", FLOW_RANGE, MAX_LANE_FLOW),
-    "dense": Condition("dense", (2000.0, 2600.0), 2600.0, memory=True),
+    "dense": Condition("dense", (2000.0, 2600.0), 2600.0, depart_speed="avg", memory=True),
     "congested": Condition(
         "congested",
         (1500.0, 1900.0),
         1900.0,
         bottleneck=sumo_net.Bottleneck(start_x=900.0, through_lanes=2, speed=80 / 3.6, end_x=1400.0),
         warmup=WARMUP,
+        entry_offset=300.0,
         memory=True,
     ),
 }
@@ -307,7 +318,8 @@ def plan_recording(
 # --------------------------------------------------------------------------- demand
 
 
-def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes: int, seconds: float):
+def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes: int, seconds: float,
+            entry_offset: float = 0.0):
     """Vehicles entering upstream: Poisson arrivals with per-vehicle size and driver."""
     n_max = int(cw.flow / 3600.0 * seconds * 1.5) + 20
     gaps = rng.exponential(3600.0 / cw.flow, n_max)
@@ -357,7 +369,7 @@ def _demand(rng: np.random.Generator, cw: Carriageway, speed_limit: float, lanes
     lc_time = np.clip(lc_time, LC_DURATION_FLOOR + 0.2, 9.0)
     lane = _entry_lanes(rng, truck, lanes)
     # entry points spread over the first ENTRY_SPREAD m: one point alone cannot insert dense flow
-    pos = rng.uniform(0.0, ENTRY_SPREAD, n)
+    pos = rng.uniform(0.0, ENTRY_SPREAD, n) + entry_offset
     vtype = {
         "length": (length, 2), "width": (width, 2), "maxSpeed": (v0, 2), "accel": (accel, 2),
         "decel": (decel, 2), "tau": (tau, 2), "maxSpeedLat": (sumo_net.LANE_WIDTH / lc_time, 3),
@@ -393,7 +405,8 @@ def _entry_lanes(rng: np.random.Generator, truck: np.ndarray, lanes: int) -> np.
     return np.where(truck, truck_lane, car_lane)
 
 
-def _routes_xml(dem: dict, edges: Sequence[str] = (sumo_net.EDGE_ID,), depart_pos: str | None = None) -> str:
+def _routes_xml(dem: dict, edges: Sequence[str] = (sumo_net.EDGE_ID,), depart_pos: str | None = None,
+                depart_speed: str = "max") -> str:
     lines = ["<routes>", f'    <route id="r" edges="{" ".join(edges)}"/>']
     attrs = [(name, values, digits) for name, (values, digits) in dem["vtype"].items()]
     for i in range(len(dem["depart"])):
@@ -407,7 +420,7 @@ def _routes_xml(dem: dict, edges: Sequence[str] = (sumo_net.EDGE_ID,), depart_po
         lane = str(int(dem["lane"][i]))
         lines.append(
             f'    <vehicle id="{i}" type="t{i}" route="r" depart="{dem["depart"][i]:.2f}" '
-            f'departLane="{lane}" departPos="{depart_pos or format(dem["pos"][i], ".1f")}" departSpeed="max"/>'
+            f'departLane="{lane}" departPos="{depart_pos or format(dem["pos"][i], ".1f")}" departSpeed="{depart_speed}"/>'
         )
     lines.append("</routes>\n")
     return "\n".join(lines)
@@ -656,9 +669,10 @@ def simulate_recording(plan: RecordingPlan, progress: tqdm | None = None):
     with tempfile.TemporaryDirectory(prefix="highd2sumo-synth-") as tmp:
         net = road(plan.lanes, Path(tmp), bottleneck)
         for cw in plan.carriageways:
-            dem = _demand(rng, cw, plan.speed_limit, plan.lanes, seconds)
+            dem = _demand(rng, cw, plan.speed_limit, plan.lanes, seconds, plan.condition.entry_offset)
             routes = Path(tmp) / f"d{cw.direction}.rou.xml"
-            routes.write_text(_routes_xml(dem, sumo_net.route_edges(bottleneck), plan.condition.depart_pos))
+            routes.write_text(_routes_xml(dem, sumo_net.route_edges(bottleneck), plan.condition.depart_pos,
+                                          plan.condition.depart_speed))
             sim = _simulate(plan, cw, routes, net, dem["tau"])
             parts.append(_to_image_frame(plan, cw, sim, dem, rng))
             if progress is not None:

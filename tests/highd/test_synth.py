@@ -282,6 +282,24 @@ def test_conditions_scale_only_the_demand():
         synth.plan_recording(1, 5.0, 1, condition="jam")
 
 
+def test_conditions_enter_as_configured():
+    """Dense demand enters at the lane's mean speed, congested demand 300 m down the road; the default as before."""
+    import dataclasses
+
+    plan = synth.plan_recording(1, 1.0, 2026)
+    for name, speed, lo in (("default", "max", 0.0), ("dense", "avg", 0.0), ("congested", "max", 300.0)):
+        cond = synth.CONDITIONS[name]
+        dem = synth._demand(np.random.default_rng(7), plan.carriageways[0], 0.0, 3, 60.0, cond.entry_offset)
+        assert cond.depart_speed == speed and lo <= dem["pos"].min() and dem["pos"].max() <= lo + synth.ENTRY_SPREAD
+        xml = synth._routes_xml(dem, depart_speed=cond.depart_speed)
+        assert xml.count(f'departSpeed="{speed}"') == len(dem["depart"])
+    plain = synth._demand(np.random.default_rng(7), plan.carriageways[0], 0.0, 3, 60.0)
+    assert plain["pos"].tolist() == synth._demand(np.random.default_rng(7), plan.carriageways[0], 0.0, 3, 60.0,
+                                                   0.0)["pos"].tolist()
+    with pytest.raises(ValueError, match="entry_offset >= 0"):
+        dataclasses.replace(synth.CONDITIONS["congested"], entry_offset=-1.0)
+
+
 def test_condition_configs_load(tmp_path):
     from highd2sumo.splits import load_config
 
