@@ -39,6 +39,21 @@ def test_demo_ci_preset_runs_the_whole_pipeline(tmp_path):
     assert cmp.loc["averaged", "base"] == table2.loc["averaged", "base"]
 
 
+def _fake_predictor_training(calls: list):
+    """Stands in for `pdrl predictor train` (test_demo_ci_preset_runs_the_whole_pipeline runs the real one): a
+    finished run's best.pt and test report."""
+
+    def train(argv):
+        calls.append(argv)
+        out = Path(argv[argv.index("--run-dir") + 1])
+        (out / "eval_test").mkdir(parents=True)
+        (out / "best.pt").write_bytes(b"finished")
+        (out / "eval_test" / "report.md").write_text("report")
+        return 0
+
+    return train
+
+
 def test_an_interrupted_predictor_is_trained_again(tmp_path, monkeypatch):
     """A best.pt without the finished run's test report (a training killed after some epochs) is moved aside,
     not reused: the grid's predicted-state agents must read the preset's predictor."""
@@ -51,15 +66,7 @@ def test_an_interrupted_predictor_is_trained_again(tmp_path, monkeypatch):
     (run / "best.pt").write_bytes(b"epoch 3")
     calls = []
 
-    def train(argv):  # stands in for the training run (test_demo_ci_preset_runs_the_whole_pipeline runs it)
-        calls.append(argv)
-        out = Path(argv[argv.index("--run-dir") + 1])
-        (out / "eval_test").mkdir(parents=True)
-        (out / "best.pt").write_bytes(b"finished")
-        (out / "eval_test" / "report.md").write_text("report")
-        return 0
-
-    monkeypatch.setattr(predictor_cli, "main", train)
+    monkeypatch.setattr(predictor_cli, "main", _fake_predictor_training(calls))
     assert demo.train_predictor(cfg).read_bytes() == b"finished" and len(calls) == 1
     aside = [p for p in (tmp_path / "runs").iterdir() if p.name.startswith("predictor.interrupted-")]
     assert len(aside) == 1 and (aside[0] / "best.pt").read_bytes() == b"epoch 3"  # kept, not deleted
@@ -77,15 +84,7 @@ def test_the_preset_predictor_is_published_and_reused_from_there(tmp_path, monke
     cfg = demo.DemoConfig(runs_dir="runs", predictor_published="shelf/predictor")
     calls = []
 
-    def train(argv):
-        calls.append(argv)
-        out = Path(argv[argv.index("--run-dir") + 1])
-        (out / "eval_test").mkdir(parents=True)
-        (out / "best.pt").write_bytes(b"finished")
-        (out / "eval_test" / "report.md").write_text("report")
-        return 0
-
-    monkeypatch.setattr(predictor_cli, "main", train)
+    monkeypatch.setattr(predictor_cli, "main", _fake_predictor_training(calls))
     path = demo.train_predictor(cfg)
     assert path == Path("shelf/predictor/best.pt") and not path.is_absolute()  # the cells' configs name it so
     assert path.read_bytes() == b"finished" and (path.parent / "report.md").read_text() == "report"
