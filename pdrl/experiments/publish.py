@@ -42,25 +42,25 @@ from pdrl.agents.weights import (
     TRAINING_LOG_FILE,
     WEIGHTS,
     ModelFileError,
-    checked_bytes,
     q_net_state,
     read_manifest,
     safetensors_bytes,
     sha256_hex,
 )
 from pdrl.experiments.runs import (
+    LOG_COLUMNS,
     MODEL_FILES,
     RUN_CONFIG,
     RunInfo,
     agent_config,
     load_policy,
+    published_log_bytes,
     read_run,
     read_training_log,
 )
 from pdrl.experiments.train import cpu_model, git_commit
 
 DEFAULT_OUT = "docs/results/agents"
-LOG_COLUMNS = ("episode", "timesteps", "score", "loss")
 
 
 def _version(dist: str) -> str | None:
@@ -105,10 +105,7 @@ def training_log_bytes(run: RunInfo) -> bytes | None:
     """The run's training log (episode, timesteps, score, loss) as gzip'd CSV, the same bytes for the
     same log; a published folder passes on its own; None without a log."""
     if (run.run_dir / MANIFEST).exists():
-        manifest = read_manifest(run.run_dir)
-        if not isinstance(manifest.get("training_log_sha256"), str):
-            return None
-        return checked_bytes(run.run_dir / TRAINING_LOG_FILE, manifest["training_log_sha256"])
+        return published_log_bytes(run.run_dir)
     log = read_training_log(run.run_dir)
     if log.empty:
         return None

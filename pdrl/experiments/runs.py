@@ -270,6 +270,8 @@ def load_agent(run: RunInfo, observation_space: spaces.Space[Any] | None = None,
 
 
 TRAINING_LOG = "episodes.csv"
+LOG_COLUMNS = ("episode", "timesteps", "score", "loss")
+"""The training log's columns that figures read (and a published agent keeps)."""
 """One row per training episode: episode, timesteps, score (return), loss (mean TD loss of the
 episode's updates), ..."""
 
@@ -278,7 +280,7 @@ def read_training_log(run_dir: str | Path) -> pd.DataFrame:
     """A run's per-episode training log: columns episode, timesteps, score, loss (NaN where
     there was no update yet); empty when the run has no log."""
     path = Path(run_dir) / TRAINING_LOG
-    cols = ["episode", "timesteps", "score", "loss"]
+    cols = list(LOG_COLUMNS)
     if not path.exists() and (Path(run_dir) / MANIFEST).exists():
         return read_published_log(Path(run_dir))
     if not path.exists() or path.stat().st_size == 0:
@@ -292,14 +294,18 @@ def read_training_log(run_dir: str | Path) -> pd.DataFrame:
     return df[cols].apply(pd.to_numeric, errors="coerce")
 
 
+def published_log_bytes(folder: Path) -> bytes | None:
+    """A published agent's ``training.csv.gz`` bytes, checked against its manifest; None when it was
+    published without one."""
+    want = read_manifest(folder).get("training_log_sha256")
+    return checked_bytes(folder / TRAINING_LOG_FILE, want) if isinstance(want, str) else None
+
+
 def read_published_log(folder: Path) -> pd.DataFrame:
     """A published agent's training log (``training.csv.gz``), checked against its manifest; empty
     when the agent was published without one."""
-    manifest = read_manifest(folder)
-    want = manifest.get("training_log_sha256")
-    path = folder / TRAINING_LOG_FILE
-    if not isinstance(want, str):
-        return pd.DataFrame(columns=["episode", "timesteps", "score", "loss"])
-    data = checked_bytes(path, want)
+    data = published_log_bytes(folder)
+    if data is None:
+        return pd.DataFrame(columns=list(LOG_COLUMNS))
     df = pd.read_csv(io.BytesIO(gzip.decompress(data)))
-    return df[["episode", "timesteps", "score", "loss"]].apply(pd.to_numeric, errors="coerce")
+    return df[list(LOG_COLUMNS)].apply(pd.to_numeric, errors="coerce")
