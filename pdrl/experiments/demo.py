@@ -218,7 +218,7 @@ def _published(cfg: DemoConfig, run_dir: Path, ckpt: Path) -> Path:
     return path
 
 
-def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
+def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None, train_only: bool = False) -> int:
     from pdrl.experiments import sweep
 
     argv = [
@@ -246,10 +246,12 @@ def train_and_evaluate(cfg: DemoConfig, checkpoint: Path | None) -> int:
         argv += ["--predictor-checkpoint", str(where)]
     if cfg.published is not None:
         argv += ["--published", cfg.published]
+    if train_only:
+        argv += ["--train-only"]
     return sweep.main(argv)
 
 
-def run(cfg: DemoConfig) -> int:
+def run(cfg: DemoConfig, train_only: bool = False) -> int:
     t_all = time.perf_counter()
     t = _step(f"data ({cfg.scenario})")
     scenario_dir = prepare_data(cfg)
@@ -259,9 +261,10 @@ def run(cfg: DemoConfig) -> int:
         t = _step("TTLC predictor")
         checkpoint = train_predictor(cfg)
         print(f"predictor: {checkpoint} ({time.perf_counter() - t:.0f} s)")
-    t = _step(f"agents: {len(cfg.variants)} variants x {len(cfg.states)} states x {len(cfg.seeds)} seeds, then evaluation")
-    rc = train_and_evaluate(cfg, checkpoint)
-    if rc:
+    then = "" if train_only else ", then evaluation"
+    t = _step(f"agents: {len(cfg.variants)} variants x {len(cfg.states)} states x {len(cfg.seeds)} seeds{then}")
+    rc = train_and_evaluate(cfg, checkpoint, train_only)
+    if rc or train_only:
         return rc
     print(f"agents and evaluation: {time.perf_counter() - t:.0f} s")
     out = Path(cfg.out)
@@ -290,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                              "--seeds 1` evaluates the first seed of a grid still training (its finished runs are "
                              "kept; it writes to OUT-s1 and, for reproduce, to REPORT-s1; its test episodes are kept in "
                              "OUT/episodes.partial, so the whole grid's evaluation plays only the other seeds)")
+    parser.add_argument("--train-only", action="store_true",
+                        help="data, predictor and the missing cells (published where the preset publishes), no "
+                             "evaluation: a grid trained in parts, evaluated later")
     parser.add_argument("--show", action="store_true", help="print the resolved preset and exit")
     args = parser.parse_args(argv)
     cfg = PRESETS[args.preset]
@@ -310,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(asdict(cfg), indent=2))
         return 0
     try:
-        return run(cfg)
+        return run(cfg, train_only=args.train_only)
     except (FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"demo: error: {exc}", file=sys.stderr)
         return 2

@@ -353,6 +353,17 @@ def run_sweep(cfg: SweepConfig, out_dir: str | Path, eval_cfg: EvalConfig | None
 # --- CLI --------------------------------------------------------------------------------------
 
 
+def _train_only(cfg: SweepConfig, args: argparse.Namespace) -> int:
+    cfg.check_runnable()
+    with WorkerPool(args.backend, args.workers, args.address, not args.no_progress) as pool:
+        run_dirs = train_grid(cfg.cells(), pool, reuse=cfg.reuse, progress=not args.no_progress)
+    where = args.published or args.runs_dir
+    print(f"trained {len(run_dirs)} runs (not evaluated: --train-only) -> {where}/")
+    for d in run_dirs:
+        print(f"  {d}")
+    return 0
+
+
 def _csv(text: str, cast=str) -> tuple:
     try:
         return tuple(cast(t.strip()) for t in text.split(",") if t.strip())
@@ -398,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--published", default=None, metavar="DIR",
                    help="folder of published agents: a cell published there is not trained again, and each cell "
                         "is published there (pdrl publish) once trained; the evaluation plays the published agents")
+    p.add_argument("--train-only", action="store_true",
+                   help="train (and publish) the grid's missing cells, then stop: no evaluation, no results "
+                        "(for a grid trained in parts on machines that do not keep runs/)")
     p.add_argument("--out", default="results", help="results folder (default results/)")
     p.add_argument("--eval-episodes", type=int, default=100,
                    help="test episodes per run (default 100; 0 = every ego slot of the test split)")
@@ -447,6 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                               keep=args.eval_keep)
         if args.address is not None and args.backend != "ray":
             raise ValueError("--address needs --backend ray")
+        if args.train_only:
+            return _train_only(cfg, args)
         run_dirs, df, paths = run_sweep(cfg, args.out, eval_cfg, backend=args.backend, workers=args.workers,
                                         address=args.address, progress=not args.no_progress)
     except (FileNotFoundError, ValueError, RuntimeError, KeyError) as exc:

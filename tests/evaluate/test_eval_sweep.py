@@ -157,3 +157,17 @@ def test_cell_progress_reads_the_run_directories(tmp_path, scenario, trained_run
     row = last_row(done / "episodes.csv")
     assert row is not None and row == dict(zip(lines[0].split(","), lines[2].split(","), strict=True))
     assert sweep.cell_progress(spec) == int(row["timesteps"]) < TIMESTEPS
+
+
+def test_train_only_publishes_and_evaluates_nothing(tmp_path, scenario, trained_runs, capsys):
+    """``pdrl sweep --train-only``: the grid's cells are trained (here: found finished) and published,
+    and no results folder is written."""
+    local = Path(trained_runs[0])
+    shelf, out = tmp_path / "agents", tmp_path / "out"
+    argv = ["--variants", "dqn", "--states", "base", "--seeds", "1", "--timesteps", str(TIMESTEPS),
+            "--scenario", str(scenario), "--runs-dir", str(local.parent), "--published", str(shelf),
+            "--out", str(out), "--workers", "1", "--no-progress", "--train-only"]
+    argv += [a for k, v in TRAIN_EXTRA for a in ("--set", f"{k}={v}")]
+    assert sweep.main(argv) == 0
+    assert (shelf / local.name / "manifest.json").exists() and not out.exists()
+    assert "not evaluated: --train-only" in capsys.readouterr().out
