@@ -130,6 +130,11 @@ MEMORY_TIME = 60.0
 minutes, which a driver crossing the 1.4 km of queue before the stretch would not complete)."""
 MEMORY_EVERY = 1.0
 """How often (s of simulated time) the level of service and the time gaps are updated."""
+MEMORY_FROM_ENTRY = True
+"""A driver enters with the level of service of its entry speed (its target), not with 1: the simulated road
+starts inside the queue (Condition.entry_offset), whose upstream part a real driver has already crossed.
+Entering at 1, drivers relaxed for only the ~60 s between the entry and the stretch and kept short, free-flow
+gaps in the waves (measured: docs/synthetic.md)."""
 
 
 @dataclass(frozen=True)
@@ -442,6 +447,7 @@ class _Memory:
     def __init__(self, tau: np.ndarray) -> None:
         self.tau0 = np.asarray(tau, float)
         self.level = np.ones(len(self.tau0))
+        self.seen = np.zeros(len(self.tau0), bool)
         self.tau = self.tau0.copy()
         self.every = int(round(MEMORY_EVERY / STEP))
 
@@ -453,6 +459,10 @@ class _Memory:
         speed = np.fromiter((libsumo.vehicle.getSpeed(i) for i in ids), float, len(ids))
         target = np.minimum(speed / MEMORY_SPEED, 1.0)
         self.level[idx] += (target - self.level[idx]) * min(MEMORY_EVERY / MEMORY_TIME, 1.0)
+        if MEMORY_FROM_ENTRY:
+            new = ~self.seen[idx]
+            self.level[idx[new]] = target[new]
+            self.seen[idx] = True
         tau = self.tau0[idx] * (JAM_GAP_FACTOR + (1.0 - JAM_GAP_FACTOR) * self.level[idx])
         for k in np.flatnonzero(np.abs(tau - self.tau[idx]) > 0.01):
             libsumo.vehicle.setTau(ids[k], float(tau[k]))

@@ -424,16 +424,24 @@ def test_memory_lengthens_gaps_in_slow_traffic_only():
     tau0 = np.array([0.8, 1.0, 1.2])
     mem = synth._Memory(tau0)
     fake = _FakeSumo({"0": 0.0, "1": synth.MEMORY_SPEED * 1.2, "2": synth.MEMORY_SPEED / 2})
-    mem.update(fake)
-    k = synth.MEMORY_EVERY / synth.MEMORY_TIME
     f = synth.JAM_GAP_FACTOR
-    level0, level2 = 1 - k, 1 + (0.5 - 1) * k  # one relaxation step from 1 towards 0 and 0.5
-    assert mem.level == pytest.approx([level0, 1.0, level2])
-    # vehicle 1 drives faster than MEMORY_SPEED: its calibrated gap is never touched; vehicle 2's first
-    # change (1.2 * 0.8 * 0.5 / 60 = 0.008 s) is below the 0.01 s worth a call
-    assert set(fake.taus) == {"0"} and fake.taus["0"] == pytest.approx(0.8 * (f + (1 - f) * level0))
-    for _ in range(2000):  # converged: standing -> f * tau0, half the speed -> (f + (1 - f) / 2) * tau0
-        mem.update(fake)
-    assert fake.taus["0"] == pytest.approx(f * 0.8, abs=0.011)
-    assert fake.taus["2"] == pytest.approx((f + (1 - f) * 0.5) * 1.2, abs=0.011)
+    k = synth.MEMORY_EVERY / synth.MEMORY_TIME
+    mem.update(fake)
+    # a driver enters with the level of its entry speed (MEMORY_FROM_ENTRY): standing 0, half MEMORY_SPEED 0.5
+    assert synth.MEMORY_FROM_ENTRY and mem.level == pytest.approx([0.0, 1.0, 0.5])
+    assert fake.taus == pytest.approx({"0": f * 0.8, "2": (f + (1 - f) * 0.5) * 1.2})
+    # vehicle 1 drives faster than MEMORY_SPEED: its calibrated gap is never touched
     assert "1" not in fake.taus and mem.tau[1] == 1.0
+    # from then on the level relaxes towards the target: vehicle 0 speeds up to MEMORY_SPEED, one step of k
+    fake.speeds["0"] = synth.MEMORY_SPEED
+    mem.update(fake)
+    assert mem.level == pytest.approx([k, 1.0, 0.5])
+    assert fake.taus["0"] == pytest.approx(0.8 * (f + (1 - f) * k))
+    for _ in range(2000):  # converged: its calibrated gap again
+        mem.update(fake)
+    assert fake.taus["0"] == pytest.approx(0.8, abs=0.011)
+    # a vehicle first seen later (entered standing) starts at level 0; the others keep theirs
+    mem = synth._Memory(np.array([0.8, 1.0, 1.2, 0.9]))
+    mem.update(_FakeSumo({"0": synth.MEMORY_SPEED}))
+    mem.update(_FakeSumo({"0": synth.MEMORY_SPEED, "3": 0.0}))
+    assert mem.level == pytest.approx([1.0, 1.0, 1.0, 0.0])
