@@ -22,7 +22,8 @@ episode that is at most one (binomial), a count that may exceed it (Poisson), a 
 run (:func:`pdrl.experiments.stats.value_cells`). A forest plot (``forest.png``;
 :func:`pdrl.experiments.figures.plot_forest`) shows the collision differences against the paper's
 claims and the band the comparison cannot resolve; a second one the ego-caused measure that resolves
-most, where the runs have the safety measures.
+most, where the runs have the safety measures. "How much this test resolves" (``resolution.csv``,
+:func:`resolution_table`) puts every mean-over-variants interval's half-width beside issue 22's target.
 """
 
 from __future__ import annotations
@@ -467,6 +468,68 @@ def _comparison_lines(cmp: pd.DataFrame, *, paper: bool, relative: bool = False,
     return L
 
 
+RESOLVE_HALF_WIDTH = 0.15
+"""Largest half-width of the mean-over-variants interval, as a share of the base, at which a comparison
+resolves the paper's effect either way (issue 22: the paper's 15.5 % with ground truth)."""
+RESOLVE_COLLISIONS = 0.3
+"""Largest half-width (per 100 episodes) of the collision number's mean-over-variants interval (issue 22)."""
+
+
+def resolution_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """For the collision number and each ego-caused measure on the page, ground truth and predicted minus
+    base, mean over variants: the difference with its interval, its half-width absolute and as a share of
+    the base, the MDD as a share of the base, the paper's claimed change applied to the base, and whether
+    the half-width meets its target (RESOLVE_HALF_WIDTH of the base; RESOLVE_COLLISIONS for collisions)."""
+    rows = []
+    measures: list[tuple[str, str, Measure | None]] = [("comparison", "Collisions per 100 episodes", None)]
+    measures += [(f"comparison_{m.key}", f"{m.short} ({m.unit})", m) for m in EGO_MEASURES]
+    for key, label, measure in measures:
+        cmp = tables.get(key)
+        if cmp is None or not (cmp["variant"] == "mean").any():
+            continue
+        m = cmp[cmp["variant"] == "mean"].iloc[0]
+        base = float(m["base"])
+        for s in ("ground_truth", "predicted"):
+            d, lo, hi = (float(m[f"{s}_minus_base{x}"]) for x in ("", "_low", "_high"))
+            if math.isnan(d):
+                continue
+            half = (hi - lo) / 2.0
+            share = half / base if base > 0 else math.nan
+            target = RESOLVE_COLLISIONS if measure is None else RESOLVE_HALF_WIDTH * base
+            rows.append({"measure": label, "key": key, "state": s, "base": base, "difference": d,
+                         "low": lo, "high": hi, "half_width": half, "half_width_pct_of_base": 100.0 * share,
+                         "mdd_pct_of_base": 100.0 * float(m[f"{s}_minus_base_mdd"]) / base if base > 0 else math.nan,
+                         "paper_change_pct": -float(m.get(f"paper_{s}_pct", math.nan)),
+                         "target_half_width": target, "meets_target": bool(half <= target)})
+    return pd.DataFrame(rows)
+
+
+def _resolution_lines(res: pd.DataFrame) -> list[str]:
+    if not len(res):
+        return []
+    L = ["## How much this test resolves", "",
+         "Mean over the variants, intention state minus base (replay traffic): the 95 % interval's half-width, "
+         f"absolute and as a share of the base, against the target of issue 22 (at most {RESOLVE_HALF_WIDTH:.0%} of "
+         f"the base on an ego-caused measure, at most {RESOLVE_COLLISIONS:g} per 100 on collisions), and the MDD "
+         "(80 % power) as a share of the base beside the paper's claimed change in collisions.", "",
+         "| Measure | State | Base | Difference [95 %] | Half-width | % of base | Target | MDD % of base | Paper's change % |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for _, r in res.iterrows():
+        dg = _digits(r["base"])
+        iv = Interval(r["difference"], r["low"], r["high"], 0)
+        L.append(f"| {r['measure']} | {StateMode(r['state']).label} | {_f(r['base'], dg)} | {_signed(iv, dg)} | "
+                 f"{_f(r['half_width'], dg)} | {_f(r['half_width_pct_of_base'], 1)} | "
+                 f"{'met' if r['meets_target'] else 'not met'} (≤ {_f(r['target_half_width'], dg)}) | "
+                 f"{_f(r['mdd_pct_of_base'], 1)} | {_f(r['paper_change_pct'], 1)} |")
+    ego = res[res["key"] != "comparison"]
+    col = res[res["key"] == "comparison"]
+    both = {s: bool(ego[ego["state"] == s]["meets_target"].any()) for s in ("ground_truth", "predicted")}
+    L += ["", f"An ego-caused measure within target: ground truth {'yes' if both['ground_truth'] else 'no'}, "
+              f"predicted {'yes' if both['predicted'] else 'no'}; collisions within target: "
+              f"{'yes' if len(col) and bool(col['meets_target'].all()) else 'no'}."]
+    return L
+
+
 def ego_comparisons(runs: pd.DataFrame, meth: pd.DataFrame | None = None,
                     traffic: str = "replay") -> tuple[dict[str, pd.DataFrame], list[Measure]]:
     """:func:`comparison` of each of :data:`EGO_MEASURES` the runs have (``comparison_<key>``), from
@@ -591,6 +654,10 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     if missing:
         L += ["", f"Not in these runs: {'; '.join(m.short for m in missing)} (the runs were evaluated before the "
                   "safety measures existed, so their columns are empty): no table."]
+    res = resolution_table(tables)
+    if len(res):
+        tables["resolution"] = res
+        L += ["", *_resolution_lines(res)]
     L += ["", "## Rule-based drivers on the same episodes", "",
           "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
           "|---|---|---|---|---|---|---|"]

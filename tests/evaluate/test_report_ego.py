@@ -218,3 +218,26 @@ def test_a_merged_page_says_how_many_runs_have_a_measure(tmp_path):
     write_episodes(episodes_frame(part.to_dict("records")), tmp_path)
     text = report.write_report(tmp_path, tmp_path / "page")["README.md"].read_text()
     assert "From the 12 of 18 agent runs that have it (the others were evaluated before it existed)." in text
+
+
+def test_the_resolution_summary_is_the_mean_rows_half_widths(tmp_path):
+    """The page's "How much this test resolves" table: each measure's mean-over-variants interval,
+    its half-width against the issue's target (15 % of base; 0.3 per 100 for collisions)."""
+    write_episodes(episodes(), tmp_path)
+    paths = report.write_report(tmp_path, tmp_path / "page")
+    res = pd.read_csv(tmp_path / "page" / "resolution.csv").set_index(["key", "state"])
+    want = expected("unsafe_lane_changes_per_100")
+    d, low, high, mdd = want["mean", "ground_truth"]
+    r = res.loc[("comparison_unsafe_lane_changes", "ground_truth")]
+    cmp = pd.read_csv(tmp_path / "page" / "comparison_unsafe_lane_changes.csv").set_index("variant")
+    base = cmp.loc["mean", "base"]
+    assert [r["difference"], r["low"], r["high"]] == pytest.approx([d, low, high], rel=1e-5)
+    assert r["half_width"] == pytest.approx((high - low) / 2, rel=1e-5)
+    assert r["half_width_pct_of_base"] == pytest.approx(100 * (high - low) / 2 / base, rel=1e-5)
+    assert r["mdd_pct_of_base"] == pytest.approx(100 * mdd / base, rel=1e-5)
+    assert bool(r["meets_target"]) == ((high - low) / 2 <= 0.15 * base)
+    assert r["paper_change_pct"] == pytest.approx(-15.5, abs=0.05)
+    col = res.loc[("comparison", "predicted")]
+    assert col["target_half_width"] == 0.3 and bool(col["meets_target"]) == (col["half_width"] <= 0.3)
+    page = paths["README.md"].read_text()
+    assert "## How much this test resolves" in page and "An ego-caused measure within target: ground truth" in page
