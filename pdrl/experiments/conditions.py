@@ -7,6 +7,11 @@ intentions' differences to base with their 95 % intervals and minimum detectable
 (the results page's statistics, :func:`pdrl.experiments.report.comparison`), and the rule drivers.
 
     pdrl conditions docs/results/agents/* --episodes 1000 --out results/conditions
+    pdrl conditions docs/results/agents/* --trained-for dense=docs/results/agents-dense --out results/conditions
+
+``--trained-for CONDITION=DIR``: agents trained on that condition (a folder of published agents or runs),
+tested there on the same episodes, beside the grid's agents of the same variants (issue 23, item 4): a
+small value of the intentions is told apart from agents that were never trained for the traffic.
 
 Each condition's evaluation keeps its finished episodes (``OUT/CONDITION/episodes.partial``), so a
 killed run picks up where it stopped; a condition already written is read, not played again.
@@ -59,6 +64,8 @@ class ConditionsConfig:
     progress: bool = True
     scenarios: tuple[tuple[str, str], ...] = ()
     """(condition, scenario config name or TOML path) pairs that replace CONDITION_SCENARIOS' entries."""
+    trained_for: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """(condition, run directories) pairs: agents trained on that condition, tested there beside the grid's."""
 
     def scenario(self, condition: str) -> str:
         """The scenario config of ``condition``."""
@@ -71,6 +78,10 @@ class ConditionsConfig:
                              f"got {list(self.conditions)}")
         if self.episodes < 0:
             raise ValueError(f"ConditionsConfig.episodes must be >= 0 (0: every slot), got {self.episodes}")
+        for c, dirs in self.trained_for:
+            if c not in self.conditions or not dirs:
+                raise ValueError(f"ConditionsConfig.trained_for: {c!r} must be one of the conditions tested "
+                                 f"({list(self.conditions)}) and name at least one run")
 
 
 def prepare(scenario: str) -> None:
@@ -85,12 +96,14 @@ def prepare(scenario: str) -> None:
         raise FileNotFoundError(f"{scen.scenario_dir} has no converted scenarios (scenario config {scenario})")
 
 
-def evaluate_condition(run_dirs: Sequence[str | Path], condition: str, out: Path, cfg: ConditionsConfig) -> pd.DataFrame:
-    """The runs and the rule drivers on ``condition``'s test split; its episodes (read back when written)."""
+def evaluate_condition(run_dirs: Sequence[str | Path], condition: str, out: Path, cfg: ConditionsConfig,
+                       folder: Path | None = None) -> pd.DataFrame:
+    """The runs and the rule drivers on ``condition``'s test split; its episodes (read back when written).
+    ``folder``: where they go (default OUT/CONDITION)."""
     from pdrl.experiments.episodes import read_episodes
     from pdrl.experiments.evaluate import EvalConfig, evaluate_runs
 
-    folder = out / condition
+    folder = folder or out / condition
     scenario = cfg.scenario(condition)
     stamp = {"runs": sorted(str(d) for d in run_dirs), "episodes": cfg.episodes, "seed": cfg.seed,
              "scenario": scenario}
@@ -108,9 +121,10 @@ def evaluate_condition(run_dirs: Sequence[str | Path], condition: str, out: Path
     return df
 
 
-def condition_rows(condition: str, episodes: pd.DataFrame) -> list[dict[str, object]]:
+def condition_rows(condition: str, episodes: pd.DataFrame, trained_on: str = "default") -> list[dict[str, object]]:
     """Per measure: the mean over variants of each state with the intentions' differences to base
-    (interval and minimum detectable difference), and each rule driver's value, in replay."""
+    (interval and minimum detectable difference), and each rule driver's value, in replay.
+    ``trained_on``: the condition the agents were trained on (a column of the rows)."""
     from pdrl.experiments.report import Cells, _interval, comparison, measured
     from pdrl.experiments.tables import method_metrics, run_metrics
 
@@ -120,7 +134,7 @@ def condition_rows(condition: str, episodes: pd.DataFrame) -> list[dict[str, obj
     rows: list[dict[str, object]] = []
     agents = runs[runs["kind"] == "agent"]
     for metric, title in MEASURES:
-        row: dict[str, object] = {"condition": condition, "measure": metric, "title": title,
+        row: dict[str, object] = {"condition": condition, "trained_on": trained_on, "measure": metric, "title": title,
                                   "episodes": int(episodes.groupby(["method", "seed"]).size().max())}
         if len(agents) and measured(agents, metric).any():
             cmp = comparison(meth, "replay", metric, runs=runs)
@@ -143,6 +157,17 @@ def condition_table(episodes: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.DataFrame([r for c, df in episodes.items() for r in condition_rows(c, df)])
 
 
+def trained_for_table(condition: str, grid: pd.DataFrame, own: pd.DataFrame) -> pd.DataFrame:
+    """The agents trained on ``condition`` (episodes ``own``) against the grid's agents of the same
+    variants (``grid``: the grid's episodes there, on the same episode list), each as
+    :func:`condition_rows`; the rule drivers are the grid's."""
+    variants = set(own.loc[own["kind"] == "agent", "variant"])
+    keep = (grid["kind"] != "agent") | grid["variant"].isin(variants)
+    mine = pd.concat([own[own["kind"] == "agent"], grid[grid["kind"] != "agent"]], ignore_index=True)
+    rows = condition_rows(condition, grid[keep]) + condition_rows(condition, mine, trained_on=condition)
+    return pd.DataFrame(rows)
+
+
 def _num(x: object, digits: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{float(x):.{digits}f}"  # type: ignore[arg-type]
 
@@ -155,19 +180,25 @@ def _diff(row: pd.Series, s: str) -> str:
             f" (MDD {float(row[f'{s}_minus_base_mdd']):.2f})")
 
 
-def table_markdown(table: pd.DataFrame) -> str:
-    """The condition table: one block per measure, one row per condition."""
+def row_label(r: pd.Series) -> str:
+    """A row's condition, and what its agents were trained on where that is not the default."""
+    trained = r.get("trained_on", "default")
+    return str(r["condition"]) if trained in ("default", None) or pd.isna(trained) else f"{r['condition']} (trained on {trained})"
+
+
+def table_markdown(table: pd.DataFrame, heading: str = "###", first: str = "Condition") -> str:
+    """The condition table: one block per measure, one row per condition (and training)."""
     lines: list[str] = []
     for metric, title in MEASURES:
         sub = table[table["measure"] == metric]
         if not len(sub):
             continue
-        lines += [f"### {title}", "",
-                  "| Condition | Episodes | Base | Ground truth | Predicted | GT − base [95 %] (MDD) | "
+        lines += [f"{heading} {title}", "",
+                  f"| {first} | Episodes | Base | Ground truth | Predicted | GT − base [95 %] (MDD) | "
                   "Predicted − base [95 %] (MDD) | Keep lane | MOBIL | Intention-MOBIL |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in sub.iterrows():
-            lines.append(f"| {r['condition']} | {int(r['episodes']):,} | {_num(r.get('base'))} | "
+            lines.append(f"| {row_label(r)} | {int(r['episodes']):,} | {_num(r.get('base'))} | "
                          f"{_num(r.get('ground_truth'))} | {_num(r.get('predicted'))} | {_diff(r, 'ground_truth')} | "
                          f"{_diff(r, 'predicted')} | {_num(r['idm'])} | {_num(r['mobil'])} | {_num(r['intention-mobil'])} |")
         lines.append("")
@@ -196,7 +227,7 @@ def figure(table: pd.DataFrame, path: Path) -> Path:
             err = [est - sub[f"{s}_minus_base_low"].astype(float), sub[f"{s}_minus_base_high"].astype(float) - est]
             ax.errorbar([i + (k - 0.5) * 0.2 for i in x], est, yerr=err, fmt="o", capsize=4, color=colour, label=label)
         ax.axhline(0.0, color="grey", lw=0.8)
-        ax.set_xticks(list(x), list(sub["condition"]))
+        ax.set_xticks(list(x), [row_label(r).replace(" (", "\n(") for _, r in sub.iterrows()])
         ax.set_title(title, fontsize=10)
         ax.set_ylabel("difference to base (mean over variants)")
         ax = axes[1][j]
@@ -204,7 +235,7 @@ def figure(table: pd.DataFrame, path: Path) -> Path:
                                     ("mobil", "MOBIL", "^"), ("intention-mobil", "intention-MOBIL", "D")):
             if name in sub and sub[name].notna().any():
                 ax.plot(list(x), sub[name].astype(float), marker=marker, label=label)
-        ax.set_xticks(list(x), list(sub["condition"]))
+        ax.set_xticks(list(x), [row_label(r).replace(" (", "\n(") for _, r in sub.iterrows()])
         ax.set_ylabel(title)
     axes[0][0].legend(fontsize=8)
     axes[1][0].legend(fontsize=8)
@@ -215,15 +246,41 @@ def figure(table: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def write(table: pd.DataFrame, out: Path) -> dict[str, Path]:
-    """``conditions.csv``, ``conditions.md`` and ``conditions.png`` in ``out``."""
+TRAINED_FOR_TEXT = ("The grid's agents were trained on the default. Agents of the same variants trained on the "
+                    "condition itself, tested there on the same episodes: their base row says what training for the "
+                    "traffic buys, their differences to base what the intentions are worth to an agent that knows it.")
+
+
+def trained_for_markdown(table: pd.DataFrame, heading: str = "###") -> str:
+    """The trained-for-the-condition table (:func:`trained_for_table`), one block per measure."""
+    if not len(table):
+        return ""
+    return TRAINED_FOR_TEXT + "\n\n" + table_markdown(table, heading, first="Tested in (variants)")
+
+
+def markdown(table: pd.DataFrame, trained: pd.DataFrame | None = None) -> str:
+    """``conditions.md``: the condition table, then the trained-for-the-condition one."""
+    text = "# The agents and the rule drivers by traffic condition (replay)\n\n" + table_markdown(table)
+    if trained is not None and len(trained):
+        text += "\n## Trained for the condition\n\n" + trained_for_markdown(trained)
+    return text
+
+
+def write(table: pd.DataFrame, out: Path, trained: pd.DataFrame | None = None) -> dict[str, Path]:
+    """``conditions.csv``, ``conditions.md`` and ``conditions.png`` in ``out`` (``trained_for.csv`` and
+    ``trained_for.png`` with agents trained for a condition)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out / "conditions.csv", "md": out / "conditions.md", "png": out / "conditions.png"}
     with atomic_file(paths["csv"]) as fh:
         table.to_csv(fh, index=False, lineterminator="\n")
     with atomic_file(paths["md"]) as fh:
-        fh.write("# The agents and the rule drivers by traffic condition (replay)\n\n" + table_markdown(table))
+        fh.write(markdown(table, trained))
     figure(table, paths["png"])
+    if trained is not None and len(trained):
+        paths["trained_csv"] = out / "trained_for.csv"
+        with atomic_file(paths["trained_csv"]) as fh:
+            trained.to_csv(fh, index=False, lineterminator="\n")
+        paths["trained_png"] = figure(trained, out / "trained_for.png")
     return paths
 
 
@@ -232,7 +289,9 @@ def run(run_dirs: Sequence[str | Path], out: str | Path, cfg: ConditionsConfig) 
     out = Path(out)
     episodes = {c: evaluate_condition(run_dirs, c, out, cfg) for c in cfg.conditions}
     table = condition_table(episodes)
-    paths = write(table, out)
+    trained = [trained_for_table(c, episodes[c], evaluate_condition(dirs, c, out, cfg, out / f"trained-{c}"))
+               for c, dirs in cfg.trained_for]
+    paths = write(table, out, pd.concat(trained, ignore_index=True) if trained else None)
     with atomic_file(out / "config.json") as fh:
         fh.write(json.dumps({**asdict(cfg), "runs": [str(d) for d in run_dirs]}, indent=2, default=str) + "\n")
     print(f"conditions: {', '.join(str(p) for p in paths.values())}")
@@ -249,8 +308,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the episode lists (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     p.add_argument("--out", default="results/conditions", help="output folder (default results/conditions)")
+    p.add_argument("--trained-for", action="append", default=[], metavar="CONDITION=DIR",
+                   help="agents trained on CONDITION (the runs or published agents in DIR), tested there beside the "
+                        "grid's of the same variants; repeatable")
     p.add_argument("--no-progress", action="store_true")
     return p
+
+
+def _trained_for(text: str) -> tuple[str, tuple[str, ...]]:
+    """CONDITION=DIR: the condition and the run folders in DIR (or DIR itself, a single run)."""
+    cond, sep, where = text.partition("=")
+    if not sep or not where:
+        raise ValueError(f"--trained-for expects CONDITION=DIR, got {text!r}")
+    folder = Path(where)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"--trained-for {text}: {folder} is not a folder")
+    runs = sorted(str(d) for d in folder.iterdir() if (d / "config.json").exists())
+    return cond.strip(), tuple(runs) if runs else (str(folder),)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -258,7 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = ConditionsConfig(conditions=tuple(c.strip() for c in args.conditions.split(",") if c.strip()),
                                episodes=args.episodes, seed=args.seed, workers=args.workers,
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, trained_for=tuple(_trained_for(t) for t in args.trained_for))
         run(args.runs, args.out, cfg)
     except (ValueError, FileNotFoundError) as exc:
         print(f"pdrl conditions: error: {exc}", file=sys.stderr)

@@ -586,9 +586,11 @@ _FOREST_TEXT = ("Each row: the difference to base with its 95 % interval (the me
 
 
 def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None, command: str = "pdrl report",
-                    figures: Sequence[str] = ()) -> tuple[str, dict[str, pd.DataFrame]]:
+                    figures: Sequence[str] = (), conditions: ConditionTables | None = None,
+                    ) -> tuple[str, dict[str, pd.DataFrame]]:
     """The page's text and the tables behind it, from the run table (``run_metrics``) and what
-    :func:`pdrl.experiments.run_sources.page_record` records of its sources."""
+    :func:`pdrl.experiments.run_sources.page_record` records of its sources; ``conditions``: the
+    ``pdrl conditions`` tables to add (:func:`conditions_lines`)."""
     record = record or {}
     meth = method_metrics(runs)
     cells = Cells(meth)
@@ -712,6 +714,11 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
             L += ["", f"Against MOBIL on reactive traffic: of {len(vs_r)} agent cells {int(c.get('fewer', 0))} collide less, "
                       f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
             tables["agents_vs_mobil_reactive"] = vs_r
+    if conditions is not None:
+        L += ["", *conditions_lines(conditions)]
+        tables["conditions"] = conditions.table
+        if conditions.trained is not None:
+            tables["trained_for"] = conditions.trained
     L += ["", "## Figures", ""]
     for name in figures:
         L.append(f"![{Path(name).stem}]({name})")
@@ -725,9 +732,53 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     return "\n".join(L), tables
 
 
-def write_report(results: str | Path | Sequence[str | Path], out: str | Path) -> dict[str, Path]:
+@dataclass(frozen=True)
+class ConditionTables:
+    """What ``pdrl conditions`` wrote (``conditions.csv``, ``trained_for.csv``) and the folder it is in."""
+
+    table: pd.DataFrame
+    trained: pd.DataFrame | None
+    folder: Path
+
+
+def read_conditions(folder: str | Path) -> ConditionTables:
+    """The tables of a ``pdrl conditions`` output folder (or of a page that has them)."""
+    folder = Path(folder)
+    path = folder / "conditions.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no condition table (write one with `pdrl conditions ... --out {folder}`)")
+    table = pd.read_csv(path)
+    missing = [c for c in ("condition", "measure", "episodes") if c not in table]
+    if missing:
+        raise ValueError(f"{path}: column {missing[0]!r} missing; expected `pdrl conditions`' table")
+    trained = folder / "trained_for.csv"
+    return ConditionTables(table, pd.read_csv(trained) if trained.exists() else None, folder)
+
+
+def conditions_lines(ct: ConditionTables) -> list[str]:
+    """The page's section on the traffic conditions (issue 23): the condition table and its figure, and
+    the agents trained for a condition."""
+    from pdrl.experiments.conditions import table_markdown, trained_for_markdown
+
+    L = ["## By traffic condition (replay)", "",
+         "The grid's agents (trained on the default) and the rule drivers on each condition's test split, the "
+         "same episode list for every method (`pdrl conditions`; the conditions: docs/synthetic.md). Base, "
+         "ground truth and predicted are means over the variants; the differences to base come with their 95 % "
+         "interval and MDD as above; the rule drivers' values are per driver. Does the intentions' value grow "
+         "with density? Read the differences down each table.", "",
+         table_markdown(ct.table, "###"), "![conditions](conditions.png)"]
+    if ct.trained is not None and len(ct.trained):
+        L += ["", "### Trained for the condition", "", trained_for_markdown(ct.trained, "####"),
+              "![trained_for](trained_for.png)"]
+    return L
+
+
+def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
+                 conditions: str | Path | None = None) -> dict[str, Path]:
     """Write the results page of ``results`` to ``out``: one folder or several parts of one grid,
-    each an evaluation (``pdrl sweep``'s output) or an earlier page (:mod:`.run_sources`)."""
+    each an evaluation (``pdrl sweep``'s output) or an earlier page (:mod:`.run_sources`).
+    ``conditions``: a ``pdrl conditions`` output folder to add; None: the first of ``results`` that
+    has a condition table (an earlier page keeps its section)."""
     folders = [Path(results)] if isinstance(results, (str, Path)) else [Path(r) for r in results]
     sources = [read_source(f) for f in folders]
     runs = merge_runs(sources)
@@ -738,8 +789,10 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     curves: dict[str, tuple[Path, str]] = {}
     for src in sources:
         for png in sorted(src.path.glob("*.png")):
-            # collisions.png and the forest plots are redrawn from the merged runs
-            if png.name != "collisions.png" and not png.name.startswith("forest") and png.name not in curves:
+            # collisions.png and the forest plots are redrawn from the merged runs; the conditions' figures
+            # come with their tables
+            if (png.name not in ("collisions.png", "conditions.png", "trained_for.png")
+                    and not png.name.startswith("forest") and png.name not in curves):
                 curves[png.name] = (png, src.curves)
     for name, (png, _) in curves.items():
         if png.resolve() != (out / name).resolve():
@@ -749,7 +802,17 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path) ->
     record["curves"] = ", ".join(sorted({who for _, who in curves.values()}))
     command = "pdrl report " + " ".join(str(f) for f in folders)
     figures = sorted([*paths, *(["collisions.png"] if len(runs) else [])])
-    text, tables = report_markdown(runs, record, command, figures)
+    where = Path(conditions) if conditions is not None else next(
+        (f for f in folders if (f / "conditions.csv").exists()), None)
+    ct = read_conditions(where) if where is not None else None
+    if ct is not None:
+        command += f" --conditions {ct.folder}" if conditions is not None else ""
+        for name in ("conditions.png", "trained_for.png"):
+            src_png = ct.folder / name
+            if src_png.exists() and src_png.resolve() != (out / name).resolve():
+                with atomic_file(out / name, mode="wb") as fh, open(src_png, "rb") as src_fh:
+                    shutil.copyfileobj(src_fh, fh)
+    text, tables = report_markdown(runs, record, command, figures, conditions=ct)
     meth = tables["methods"]
     if len(meth):
         paths["collisions.png"] = plot_collisions(meth, out / "collisions.png")
@@ -786,9 +849,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="a `pdrl sweep` output folder (holds episodes.parquet), or an earlier page's folder "
                         "(runs.csv); several: parts of one grid, merged (e.g. seeds evaluated apart)")
     p.add_argument("--out", default=None, help="where the page goes (default: the first RESULTS/report)")
+    p.add_argument("--conditions", default=None, metavar="DIR",
+                   help="add the traffic conditions' section from a `pdrl conditions` output folder (default: "
+                        "kept from a RESULTS page that has one)")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        paths = write_report(args.results, args.out or Path(args.results[0]) / "report")
+        paths = write_report(args.results, args.out or Path(args.results[0]) / "report", args.conditions)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"pdrl report: {exc}", file=sys.stderr)
         return 2

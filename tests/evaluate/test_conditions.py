@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pandas as pd
 import pytest
 
 from pdrl.experiments import conditions
@@ -54,3 +55,63 @@ def test_bad_conditions_are_refused(capsys):
     assert "expected distinct names of ['default', 'dense', 'congested']" in capsys.readouterr().err
     with pytest.raises(ValueError, match="episodes"):
         ConditionsConfig(episodes=-1)
+
+
+@pytest.fixture(scope="module")
+def trained_for(tmp_path_factory, trained_runs, scenario):
+    """The dqn runs as if trained for "dense", tested there beside the grid's (all four runs)."""
+    out = tmp_path_factory.mktemp("trained_for")
+    own = tuple(r for r in trained_runs if "__dqn__" in r)
+    cfg = ConditionsConfig(conditions=("default", "dense"), episodes=4, workers=2, progress=False,
+                           scenarios=(("default", str(scenario)), ("dense", str(scenario))),
+                           trained_for=(("dense", own),))
+    return out, conditions.run(trained_runs, out, cfg)
+
+
+def test_trained_for_a_condition_sits_beside_the_grid_s_same_variants(trained_for):
+    out, table = trained_for
+    trained = pd.read_csv(out / "trained_for.csv")
+    assert list(trained["trained_on"].unique()) == ["default", "dense"]
+    assert set(trained["condition"]) == {"dense"}
+    grid = read_episodes(out / "dense" / "episodes.parquet")
+    own = read_episodes(out / "trained-dense" / "episodes.parquet")
+    col = trained[trained["measure"] == "collisions_per_100"].set_index("trained_on")
+    # the grid's row holds only the variants trained for the condition (dqn): no predicted state (only
+    # noisy has one), which the condition table's row has; the same runs played twice on the same
+    # episodes give the same numbers
+    main = table[(table["condition"] == "dense") & (table["measure"] == "collisions_per_100")].iloc[0]
+    assert not math.isnan(main["predicted"]) and math.isnan(col.loc["default", "predicted"])
+    dqn_base = grid[(grid["variant"] == "dqn") & (grid["state"] == "base")].groupby("seed")["collision"].mean().mean()
+    assert col.loc["default", "base"] == pytest.approx(100 * dqn_base)
+    assert col.loc["dense", "base"] == pytest.approx(col.loc["default", "base"])
+    assert set(own.loc[own["kind"] == "agent", "variant"]) == {"dqn"}
+    assert col.loc["dense", "mobil"] == pytest.approx(100 * grid[grid["method"] == "mobil"]["collision"].mean())
+    md = (out / "conditions.md").read_text()
+    assert "## Trained for the condition" in md and "| dense (trained on dense) | 4 |" in md
+    assert (out / "trained_for.png").read_bytes()[:4] == b"\x89PNG"
+    assert table.equals(conditions.condition_table({c: read_episodes(out / c / "episodes.parquet")
+                                                    for c in ("default", "dense")}))
+
+
+def test_the_results_page_carries_the_conditions_section(trained_for, tmp_path, trained_runs):
+    from pdrl.experiments import report
+
+    out, _ = trained_for
+    grid = out / "default"  # an evaluation folder: the page's runs
+    page = report.write_report(grid, tmp_path / "page", conditions=out)["README.md"].read_text()
+    assert "## By traffic condition (replay)" in page and "### Trained for the condition" in page
+    assert "![conditions](conditions.png)" in page and (tmp_path / "page" / "conditions.png").exists()
+    assert (tmp_path / "page" / "trained_for.csv").exists() and (tmp_path / "page" / "conditions.csv").exists()
+    assert page.count("conditions.png") == 1
+    # a page rebuilt from that page keeps the section without being told
+    again = report.write_report(tmp_path / "page", tmp_path / "page2")["README.md"].read_text()
+    assert "## By traffic condition (replay)" in again and (tmp_path / "page2" / "trained_for.png").exists()
+    with pytest.raises(FileNotFoundError, match="no condition table"):
+        report.write_report(grid, tmp_path / "page3", conditions=tmp_path)
+
+
+def test_trained_for_needs_a_tested_condition_and_runs():
+    with pytest.raises(ValueError, match="trained_for"):
+        ConditionsConfig(conditions=("default",), trained_for=(("dense", ("x",)),))
+    with pytest.raises(ValueError, match="trained_for"):
+        ConditionsConfig(conditions=("dense",), trained_for=(("dense", ()),))
