@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
+import torch as th
 from gymnasium import spaces
 
 from pdrl.agents import AgentConfig, PDRLPolicy
@@ -258,10 +259,12 @@ def load_agent(run: RunInfo, observation_space: spaces.Space[Any] | None = None,
     ``predict(deterministic=True)``, as ``PDRLDQN.predict`` does for one observation; for Noisy DQN
     that is the mean weights)."""
     policy = load_policy(run, observation_space, action_space)
+    policy.set_training_mode(False)  # once: SB3's predict sets it on every call (7 % of an evaluation)
+    shape = (-1, *(policy.observation_space.shape or ()))
 
     def act(obs: np.ndarray) -> int:
-        action, _ = policy.predict(obs, deterministic=True)
-        return int(action)
+        with th.no_grad():  # predict's own steps: obs_as_tensor, reshape, _predict
+            return int(policy._predict(th.as_tensor(obs).reshape(shape), deterministic=True)[0])
 
     return act
 
