@@ -42,6 +42,7 @@ import pandas as pd
 from highd2sumo.atomic import atomic_file
 from pdrl.agents import variant_label, variant_names
 from pdrl.envs.config import StateMode
+from pdrl.experiments.condition_tables import ConditionTables, page_lines, read_conditions
 from pdrl.experiments.figures import forest_frame, plot_collisions, plot_forest
 from pdrl.experiments.run_sources import PAGE_JSON, merge_runs, page_record, read_source
 from pdrl.experiments.stats import (
@@ -590,7 +591,7 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
                     ) -> tuple[str, dict[str, pd.DataFrame]]:
     """The page's text and the tables behind it, from the run table (``run_metrics``) and what
     :func:`pdrl.experiments.run_sources.page_record` records of its sources; ``conditions``: the
-    ``pdrl conditions`` tables to add (:func:`conditions_lines`)."""
+    ``pdrl conditions`` tables to add (:func:`.condition_tables.page_lines`)."""
     record = record or {}
     meth = method_metrics(runs)
     cells = Cells(meth)
@@ -715,7 +716,7 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
                       f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
             tables["agents_vs_mobil_reactive"] = vs_r
     if conditions is not None:
-        L += ["", *conditions_lines(conditions)]
+        L += ["", *page_lines(conditions)]
         tables["conditions"] = conditions.table
         if conditions.trained is not None:
             tables["trained_for"] = conditions.trained
@@ -730,47 +731,6 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     tables["methods"] = meth
     tables["runs"] = runs
     return "\n".join(L), tables
-
-
-@dataclass(frozen=True)
-class ConditionTables:
-    """What ``pdrl conditions`` wrote (``conditions.csv``, ``trained_for.csv``) and the folder it is in."""
-
-    table: pd.DataFrame
-    trained: pd.DataFrame | None
-    folder: Path
-
-
-def read_conditions(folder: str | Path) -> ConditionTables:
-    """The tables of a ``pdrl conditions`` output folder (or of a page that has them)."""
-    folder = Path(folder)
-    path = folder / "conditions.csv"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no condition table (write one with `pdrl conditions ... --out {folder}`)")
-    table = pd.read_csv(path)
-    missing = [c for c in ("condition", "measure", "episodes") if c not in table]
-    if missing:
-        raise ValueError(f"{path}: column {missing[0]!r} missing; expected `pdrl conditions`' table")
-    trained = folder / "trained_for.csv"
-    return ConditionTables(table, pd.read_csv(trained) if trained.exists() else None, folder)
-
-
-def conditions_lines(ct: ConditionTables) -> list[str]:
-    """The page's section on the traffic conditions (issue 23): the condition table and its figure, and
-    the agents trained for a condition."""
-    from pdrl.experiments.conditions import table_markdown, trained_for_markdown
-
-    L = ["## By traffic condition (replay)", "",
-         "The grid's agents (trained on the default) and the rule drivers on each condition's test split, the "
-         "same episode list for every method (`pdrl conditions`; the conditions: docs/synthetic.md). Base, "
-         "ground truth and predicted are means over the variants; the differences to base come with their 95 % "
-         "interval and MDD as above; the rule drivers' values are per driver. Does the intentions' value grow "
-         "with density? Read the differences down each table.", "",
-         table_markdown(ct.table, "###"), "![conditions](conditions.png)"]
-    if ct.trained is not None and len(ct.trained):
-        L += ["", "### Trained for the condition", "", trained_for_markdown(ct.trained, "####"),
-              "![trained_for](trained_for.png)"]
-    return L
 
 
 def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
