@@ -77,7 +77,9 @@ class Killer(threading.Thread):
 
     def run(self) -> None:
         while not self.stop.is_set() and len(self.killed) < self.times:
-            time.sleep(0.05 if self.target is None else 0.002)
+            # waiting for a fresh task (a chunk of a few short episodes) or a rerun: poll often enough to
+            # see it before it ends
+            time.sleep(0.05 if self.target is None and self.seen is None else 0.002)
             running = self.pool.running_dir
             if running is None or (self.out is not None
                                    and not any(partial.partial_dir(self.out).glob("*/*.json"))):
