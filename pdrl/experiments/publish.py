@@ -58,7 +58,7 @@ from pdrl.experiments.runs import (
     read_run,
     read_training_log,
 )
-from pdrl.experiments.train import cpu_model, git_commit
+from pdrl.experiments.train import cpu_capability, cpu_model, git_commit
 
 DEFAULT_OUT = "docs/results/agents"
 
@@ -84,7 +84,8 @@ def _training(run: RunInfo) -> dict[str, Any]:
     if (run.run_dir / MANIFEST).exists():
         prior = read_manifest(run.run_dir)
         return {k: prior.get(k) for k in ("training_episodes", "training_timesteps", "training_commit",
-                                          "cpu_model", "versions", "model", "source_model", "source_model_sha256")}
+                                          "cpu_model", "cpu_capability", "versions", "model", "source_model",
+                                          "source_model_sha256")}
     log = read_training_log(run.run_dir)
     steps = log["timesteps"].max() if len(log) else math.nan
     info = _json(run.run_dir / "run_info.json")
@@ -94,6 +95,7 @@ def _training(run: RunInfo) -> dict[str, Any]:
         "training_timesteps": None if math.isnan(float(steps)) else int(steps),
         "training_commit": info.get("git_commit"),
         "cpu_model": info.get("cpu_model"),
+        "cpu_capability": info.get("cpu_capability"),
         "versions": info.get("versions"),
         "model": model,
         "source_model": run.model_path.name,
@@ -154,7 +156,8 @@ def agent_files(run: RunInfo) -> tuple[bytes, bytes, bytes | None, dict[str, Any
         "predictor_checkpoint": None if ckpt_path is None else str(ckpt_path),
         "predictor_checkpoint_sha256": (sha256_hex(ckpt_path.read_bytes())
                                         if ckpt_path is not None and ckpt_path.is_file() else None),
-        "published_with": {"commit": git_commit(), "cpu_model": cpu_model(), "python": platform.python_version(),
+        "published_with": {"commit": git_commit(), "cpu_model": cpu_model(), "cpu_capability": cpu_capability(),
+                           "python": platform.python_version(),
                            "torch": _version("torch"), "safetensors": _version("safetensors")},
     }
     return weights, config, log, manifest, state

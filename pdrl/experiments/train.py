@@ -460,6 +460,17 @@ def cpu_model() -> str | None:
     return platform.processor() or None
 
 
+def cpu_capability() -> str | None:
+    """The instruction set torch's CPU kernels use here ("AVX512", "AVX2", ...): results that run a
+    convolution (the predictor in the predicted state) can differ in the last bits between kinds."""
+    import torch
+
+    try:
+        return str(torch.backends.cpu.get_cpu_capability())
+    except (AttributeError, RuntimeError):
+        return None
+
+
 def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
     import torch
 
@@ -472,6 +483,7 @@ def run_info(cfg: TrainConfig, argv: list[str]) -> dict[str, Any]:
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
         "cpu_model": cpu_model(),
+        "cpu_capability": cpu_capability(),
         "torch_threads": cfg.torch_threads,
         "versions": {d: _version(d) for d in dists},
     }

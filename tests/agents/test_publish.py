@@ -262,6 +262,8 @@ def test_publish_writes_small_folders_that_read_back_as_their_runs(tiny_runs, tm
         assert m["training_episodes"] == len((d / "episodes.csv").read_text().splitlines()) - 1
         assert m["training_commit"] == json.loads((d / "run_info.json").read_text())["git_commit"]
         assert m["cpu_model"] == json.loads((d / "run_info.json").read_text())["cpu_model"]
+        assert m["cpu_capability"] == json.loads((d / "run_info.json").read_text())["cpu_capability"]
+        assert m["cpu_capability"] == m["published_with"]["cpu_capability"] and m["cpu_capability"]  # e.g. AVX2
         weights = (pub / WEIGHTS).read_bytes()
         assert m["weights_sha256"] == sha256_hex(weights) and m["weights_bytes"] == len(weights) < 300_000
         assert m["source_model_sha256"] == sha256_hex((d / "best_model.zip").read_bytes())
