@@ -21,6 +21,8 @@ MEASURES: tuple[tuple[str, str], ...] = (
     ("tet_3_per_km", "TET 3 s (s/km)"),
 )
 """The measures the condition table reports: the paper's number and the ego-caused ones."""
+
+
 def _num(x: object, digits: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{float(x):.{digits}f}"  # type: ignore[arg-type]
 
