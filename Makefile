@@ -9,7 +9,7 @@ HIGHD_DIR ?=
 SCENARIO ?= synthetic
 STAMP := $(VENV)/.installed
 
-.PHONY: setup net synth convert-highd convert-conditions stats predictor evaluate test test-all test-install lint typecheck check demo reproduce bench clean
+.PHONY: setup net synth convert-highd convert-conditions stats predictor evaluate test test-all test-install lint typecheck check demo reproduce train-dense conditions bench clean
 
 setup: $(STAMP)
 
@@ -79,6 +79,20 @@ demo: $(STAMP)
 # the paper's budget: 5 variants x 3 state modes x 3 seeds x 7000 episodes
 reproduce: $(STAMP)
 	$(PY) -m pdrl demo --preset reproduce
+
+# issue 23: DQN in the three state modes, three seeds, trained on the dense condition (published, about 1 h)
+train-dense: $(STAMP)
+	$(PY) -m highd2sumo.make_default convert --config synthetic-dense
+	$(PY) -m pdrl sweep --scenario synthetic-dense --variants dqn --states base,ground_truth,predicted \
+		--seeds 1,2,3 --episodes 7000 --set eval_every=0 --predictor-checkpoint docs/results/predictor/best.pt \
+		--runs-dir runs/dense --published docs/results/agents-dense --train-only
+
+# the grid's published agents and the rule drivers in each traffic condition (and the dense-trained DQN
+# where published), 1,000 test episodes each, then the section on the results page
+conditions: convert-conditions
+	$(PY) -m pdrl conditions docs/results/agents/*/ $(if $(wildcard docs/results/agents-dense/*),--trained-for dense=docs/results/agents-dense) \
+		--episodes 1000 --out results/conditions
+	$(PY) -m pdrl report docs/results --conditions results/conditions --out docs/results
 
 # every benchmark at its default size (learning.py trains each variant: about 2 h; run it alone)
 BENCHES ?= convert synth env_speed env_memory train_speed predictor_speed predictor_forward evaluate_speed
