@@ -733,6 +733,13 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     return "\n".join(L), tables
 
 
+def _copy_into(src: Path, dst: Path) -> None:
+    """Copy ``src`` to ``dst`` atomically, unless they are the same file (a page rebuilt in place)."""
+    if src.resolve() != dst.resolve():
+        with atomic_file(dst, mode="wb") as fh, open(src, "rb") as src_fh:
+            shutil.copyfileobj(src_fh, fh)
+
+
 def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
                  conditions: str | Path | None = None) -> dict[str, Path]:
     """Write the results page of ``results`` to ``out``: one folder or several parts of one grid,
@@ -755,9 +762,7 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
                     and not png.name.startswith("forest") and png.name not in curves):
                 curves[png.name] = (png, src.curves)
     for name, (png, _) in curves.items():
-        if png.resolve() != (out / name).resolve():
-            with atomic_file(out / name, mode="wb") as fh, open(png, "rb") as src_fh:
-                shutil.copyfileobj(src_fh, fh)
+        _copy_into(png, out / name)
         paths[name] = out / name
     record["curves"] = ", ".join(sorted({who for _, who in curves.values()}))
     command = "pdrl report " + " ".join(str(f) for f in folders)
@@ -768,10 +773,8 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
     if ct is not None:
         command += f" --conditions {ct.folder}" if conditions is not None else ""
         for name in ("conditions.png", "trained_for.png"):
-            src_png = ct.folder / name
-            if src_png.exists() and src_png.resolve() != (out / name).resolve():
-                with atomic_file(out / name, mode="wb") as fh, open(src_png, "rb") as src_fh:
-                    shutil.copyfileobj(src_fh, fh)
+            if (ct.folder / name).exists():
+                _copy_into(ct.folder / name, out / name)
     text, tables = report_markdown(runs, record, command, figures, conditions=ct)
     meth = tables["methods"]
     if len(meth):
