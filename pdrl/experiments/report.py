@@ -480,7 +480,8 @@ def resolution_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """For the collision number and each ego-caused measure on the page, ground truth and predicted minus
     base, mean over variants: the difference with its interval, its half-width absolute and as a share of
     the base, the MDD as a share of the base, the paper's claimed change applied to the base, and whether
-    the half-width meets its target (RESOLVE_HALF_WIDTH of the base; RESOLVE_COLLISIONS for collisions)."""
+    the half-width meets its target (RESOLVE_HALF_WIDTH of the base; RESOLVE_COLLISIONS for collisions),
+    and the seeds per cell that would meet it (:func:`seeds_for_target`)."""
     rows = []
     measures: list[tuple[str, str, Measure | None]] = [("comparison", "Collisions per 100 episodes", None)]
     measures += [(f"comparison_{m.key}", f"{m.short} ({m.unit})", m) for m in EGO_MEASURES]
@@ -490,6 +491,9 @@ def resolution_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
             continue
         m = cmp[cmp["variant"] == "mean"].iloc[0]
         base = float(m["base"])
+        seeds = cmp.loc[cmp["variant"] != "mean", "seeds"].dropna()
+        seeds = seeds[seeds > 0]
+        n = int(seeds.min()) if len(seeds) else 0
         for s in ("ground_truth", "predicted"):
             d, lo, hi = (float(m[f"{s}_minus_base{x}"]) for x in ("", "_low", "_high"))
             if math.isnan(d):
@@ -501,8 +505,22 @@ def resolution_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
                          "low": lo, "high": hi, "half_width": half, "half_width_pct_of_base": 100.0 * share,
                          "mdd_pct_of_base": 100.0 * float(m[f"{s}_minus_base_mdd"]) / base if base > 0 else math.nan,
                          "paper_change_pct": -float(m.get(f"paper_{s}_pct", math.nan)),
-                         "target_half_width": target, "meets_target": bool(half <= target)})
+                         "target_half_width": target, "meets_target": bool(half <= target),
+                         "seeds": n, "seeds_for_target": seeds_for_target(half, target, n)})
     return pd.DataFrame(rows)
+
+
+def seeds_for_target(half_width: float, target: float, seeds: int) -> float:
+    """Seeds per cell at which an interval of ``half_width`` from ``seeds`` seeds would shrink to
+    ``target``, projected: each seed tested on as many episodes as now and the seed spread as measured,
+    so the variance falls as 1/seeds (the binomial part and the spread alike); the t quantile's fall with
+    the degrees of freedom is left out, which errs towards more seeds. ``seeds`` itself when met; NaN
+    without a width or seeds."""
+    if seeds < 1 or not half_width > 0 or not target > 0:
+        return math.nan
+    if half_width <= target:
+        return float(seeds)
+    return float(math.ceil(seeds * (half_width / target) ** 2 - 1e-9))
 
 
 def _resolution_lines(res: pd.DataFrame) -> list[str]:
@@ -512,22 +530,36 @@ def _resolution_lines(res: pd.DataFrame) -> list[str]:
          "Mean over the variants, intention state minus base (replay traffic): the 95 % interval's half-width, "
          f"absolute and as a share of the base, against the target of issue 22 (at most {RESOLVE_HALF_WIDTH:.0%} of "
          f"the base on an ego-caused measure, at most {RESOLVE_COLLISIONS:g} per 100 on collisions), and the MDD "
-         "(80 % power) as a share of the base beside the paper's claimed change in collisions.", "",
-         "| Measure | State | Base | Difference [95 %] | Half-width | % of base | Target | MDD % of base | Paper's change % |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         "(80 % power) as a share of the base beside the paper's claimed change in collisions. *Seeds for the "
+         "target*: the seeds per cell at which the half-width would meet the target, projected from this grid "
+         "(every seed on as many test episodes as now, the seed spread as measured; the variance falls as "
+         "1/seeds).", "",
+         "| Measure | State | Base | Difference [95 %] | Half-width | % of base | Target | MDD % of base | Paper's change % "
+         "| Seeds now / for the target |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in res.iterrows():
         dg = _digits(r["base"])
         iv = Interval(r["difference"], r["low"], r["high"], 0)
         L.append(f"| {r['measure']} | {StateMode(r['state']).label} | {_f(r['base'], dg)} | {_signed(iv, dg)} | "
                  f"{_f(r['half_width'], dg)} | {_f(r['half_width_pct_of_base'], 1)} | "
                  f"{'met' if r['meets_target'] else 'not met'} (≤ {_f(r['target_half_width'], dg)}) | "
-                 f"{_f(r['mdd_pct_of_base'], 1)} | {_f(r['paper_change_pct'], 1)} |")
+                 f"{_f(r['mdd_pct_of_base'], 1)} | {_f(r['paper_change_pct'], 1)} | "
+                 f"{int(r['seeds'])} / {_f(r['seeds_for_target'], 0)} |")
     ego = res[res["key"] != "comparison"]
     col = res[res["key"] == "comparison"]
     both = {s: bool(ego[ego["state"] == s]["meets_target"].any()) for s in ("ground_truth", "predicted")}
     L += ["", f"An ego-caused measure within target: ground truth {'yes' if both['ground_truth'] else 'no'}, "
               f"predicted {'yes' if both['predicted'] else 'no'}; collisions within target: "
               f"{'yes' if len(col) and bool(col['meets_target'].all()) else 'no'}."]
+    fewest = []
+    for s in ("ground_truth", "predicted"):
+        mine = ego[(ego["state"] == s) & ego["seeds_for_target"].notna()]
+        if len(mine):
+            best = mine.loc[mine["seeds_for_target"].idxmin()]
+            fewest.append(f"{StateMode(s).label.lower()} {int(best['seeds_for_target'])} ({best['measure']})")
+    if fewest:
+        L.append(f"Fewest seeds per cell that put an ego-caused measure within target (now {int(ego['seeds'].min())}): "
+                 f"{'; '.join(fewest)}.")
     return L
 
 

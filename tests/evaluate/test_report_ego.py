@@ -241,3 +241,27 @@ def test_the_resolution_summary_is_the_mean_rows_half_widths(tmp_path):
     assert col["target_half_width"] == 0.3 and bool(col["meets_target"]) == (col["half_width"] <= 0.3)
     page = paths["README.md"].read_text()
     assert "## How much this test resolves" in page and "An ego-caused measure within target: ground truth" in page
+
+
+def test_seeds_for_target_projects_the_variance_as_one_over_seeds():
+    """3 seeds with a half-width twice the target need 4x the seeds; met is the seeds as they are."""
+    assert report.seeds_for_target(0.2, 0.1, 3) == 12
+    assert report.seeds_for_target(0.15, 0.1, 3) == 7  # 3 * 2.25 = 6.75
+    assert report.seeds_for_target(0.1, 0.1, 3) == 3
+    assert report.seeds_for_target(0.05, 0.1, 3) == 3
+    assert math.isnan(report.seeds_for_target(math.nan, 0.1, 3))
+    assert math.isnan(report.seeds_for_target(0.2, 0.1, 0))
+
+
+def test_the_resolution_table_says_how_many_seeds_its_targets_need(tmp_path):
+    write_episodes(episodes(), tmp_path)
+    paths = report.write_report(tmp_path, tmp_path / "page")
+    res = pd.read_csv(tmp_path / "page" / "resolution.csv")
+    seeds = res["seeds"].iloc[0]
+    for _, r in res.iterrows():
+        want = report.seeds_for_target(r["half_width"], r["target_half_width"], int(r["seeds"]))
+        assert r["seeds_for_target"] == pytest.approx(want, nan_ok=True)
+        if not math.isnan(want):
+            assert (r["seeds_for_target"] == r["seeds"]) == bool(r["meets_target"])
+    page = paths["README.md"].read_text()
+    assert f"Fewest seeds per cell that put an ego-caused measure within target (now {seeds}):" in page
