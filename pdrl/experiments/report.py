@@ -555,7 +555,7 @@ def _resolution_lines(res: pd.DataFrame) -> list[str]:
     for s in ("ground_truth", "predicted"):
         mine = ego[(ego["state"] == s) & ego["seeds_for_target"].notna()]
         if len(mine):
-            best = mine.loc[mine["seeds_for_target"].idxmin()]
+            best = mine.iloc[int(mine["seeds_for_target"].to_numpy().argmin())]
             fewest.append(f"{StateMode(s).label.lower()} {int(best['seeds_for_target'])} ({best['measure']})")
     if fewest:
         L.append(f"Fewest seeds per cell that put an ego-caused measure within target (now {int(ego['seeds'].min())}): "
