@@ -379,11 +379,14 @@ def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
     seeds = sorted({int(s) for s in agents["seed"]}) if len(agents) else []
     budget = (f"{meta['episodes']} training episodes" if meta.get("episodes") else
               f"{meta['timesteps']} training decisions" if meta.get("timesteps") else "the trainer's default budget")
-    n_eps = ", ".join(map(str, sorted(set(runs["episodes"]))))
+    per_traffic = runs.groupby("traffic")["episodes"].agg(lambda e: sorted(set(e)))
+    n_eps = ("; ".join(f"{', '.join(f'{n:,}' for n in per_traffic[t])} in {t}"
+                       for t in sorted(per_traffic.index, key=lambda t: (t != "replay", t)))
+             if len(per_traffic) > 1 else ", ".join(f"{n:,}" for n in sorted(set(runs["episodes"]))))
     text = (f"{len(set(agents['variant']))} variants x {len(set(agents['state']))} state modes x "
             f"{len(seeds)} training seeds ({', '.join(map(str, seeds))}), {budget} each on "
-            f"{meta.get('traffic', 'replay')} traffic; every method tested on the same {n_eps} test episodes "
-            f"(scenario '{meta.get('scenario') or 'synthetic'}', test split).")
+            f"{meta.get('traffic', 'replay')} traffic; every method tested on the same test episodes ({n_eps}; "
+            f"scenario '{meta.get('scenario') or 'synthetic'}', test split).")
     short = [(method_label(g.iloc[0]), sorted({int(s) for s in g["seed"]}))
              for _, g in agents.groupby(["variant", "state"], sort=False)]
     short = [(label, have) for label, have in short if have != seeds]
@@ -415,8 +418,10 @@ def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "repl
                          & runs["variant"].isin(list(both["variant"]))]
         claimed, base = -float(m[f"paper_{s}_pct"]) / 100.0, float(both["base"].mean())
         mdd = float(m[f"{s}_minus_base_mdd"])
+        iv = (float(m[f"{s}_minus_base_low"]), float(m[f"{s}_minus_base_high"]))
         if measure is None:
-            out.append("- " + resolution_sentence(label, claimed, base, mdd, per_arm=int(base_runs["episodes"].sum())))
+            out.append("- " + resolution_sentence(label, claimed, base, mdd, per_arm=int(base_runs["episodes"].sum()),
+                                                  interval=iv))
             continue
         base_runs = base_runs[measured(base_runs, measure.metric)]
         trials_col = f"{measure.metric}_trials"
@@ -426,7 +431,7 @@ def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "repl
         what = (f"{measure.short}, {state[0].lower() + state[1:]} (mean over variants), the paper's mean "
                 "improvement in collisions applied")
         out.append("- " + resolution_sentence(what, claimed, base, mdd, per_arm=per_arm, unit=measure.unit,
-                                              trials=measure.trials, digits=_digits(base),
+                                              trials=measure.trials, digits=_digits(base), interval=iv,
                                               variance="poisson" if measure.family == "poisson" else "binomial"))
     return out
 
@@ -686,6 +691,15 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
         if figure in forests:
             L += ["", f"![forest_{m.key}]({figure})", "",
                   f"The ego-caused measure that resolves most (smallest MDD relative to its base rate). {_FOREST_TEXT}"]
+    if len(agents) and measured(agents, "other_fault_per_100").any():
+        others = comparison(meth, "replay", "other_fault_per_100", runs=runs)
+        tables["comparison_other_fault"] = others
+        L += ["", "### What the others cause: collisions per 100 test episodes not of the ego's making", "",
+              "Rear-ends by replayed followers and cut-ins by replayed vehicles, which follow their recording "
+              "whatever the ego does. Table II is this plus the ego-at-fault collisions above; a change here is "
+              "a change in how the ego exposes itself to vehicles that cannot react to it (where it drives, how "
+              "it brakes), not in the collisions it causes. Differences as for Table II.", ""]
+        L += _comparison_lines(others, paper=False, relative=True)
     if missing:
         L += ["", f"Not in these runs: {'; '.join(m.short for m in missing)} (the runs were evaluated before the "
                   "safety measures existed, so their columns are empty): no table."]

@@ -51,16 +51,21 @@ class RunSource:
     """Whose training its loss and score figures show (a page's record, else the folder)."""
 
 
-def _run_commits(sweep_json: Path) -> tuple[str, ...]:
-    commits = set()
-    for d in json.loads(sweep_json.read_text()).get("runs", []):
+def _run_commit(run_dir: Path) -> str | None:
+    """The commit a run was trained at: its run_info.json's, or a published agent's manifest's."""
+    for name, key in (("run_info.json", "git_commit"), ("manifest.json", "training_commit")):
         try:
-            c = json.loads((Path(d) / "run_info.json").read_text()).get("git_commit")
-        except (OSError, json.JSONDecodeError):
+            c = json.loads((run_dir / name).read_text()).get(key)
+        except (OSError, json.JSONDecodeError, AttributeError):
             continue
         if c:
-            commits.add(str(c)[:7])
-    return tuple(sorted(commits))
+            return str(c)
+    return None
+
+
+def _run_commits(sweep_json: Path) -> tuple[str, ...]:
+    runs = json.loads(sweep_json.read_text()).get("runs", [])
+    return tuple(sorted({c[:7] for c in (_run_commit(Path(d)) for d in runs) if c}))
 
 
 def read_run_table(path: str | Path) -> pd.DataFrame:

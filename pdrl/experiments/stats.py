@@ -543,7 +543,8 @@ def episodes_per_arm(rate1: float, rate2: float, confidence: float = 0.95, power
 def resolution_sentence(what: str, claimed_relative: float, base: float, mdd: float, *,
                         per_arm: int | None = None, per: float = 100.0, confidence: float = 0.95,
                         power: float = 0.8, unit: str | None = None, trials: str | None = "test episodes",
-                        variance: str = "poisson", digits: int = 2) -> str:
+                        variance: str = "poisson", digits: int = 2,
+                        interval: tuple[float, float] | None = None) -> str:
     """Whether a claimed relative effect (``-0.155``: 15.5 % fewer than base) at rate ``base`` (per
     ``per`` episodes) lies inside what a comparison with minimum detectable difference ``mdd``
     (same unit) resolves; ``per_arm``: the test episodes each side of the comparison has now.
@@ -552,7 +553,13 @@ def resolution_sentence(what: str, claimed_relative: float, base: float, mdd: fl
     (e.g. "lane changes", with ``variance="binomial"`` for a share of them), or None for a
     continuous measure (TET per km), which has no episode count: the sentence then says how many
     times the runs detecting it takes, (MDD / claimed)^2 (the standard error shrinks with the root
-    of the runs; a rough figure, the t quantile's degrees of freedom grow too)."""
+    of the runs; a rough figure, the t quantile's degrees of freedom grow too).
+
+    ``interval``: the measured difference's 95 % interval (low, high), same unit. Where it excludes
+    the claimed change the sentence says the data contradict the claim; where it excludes 0 but not
+    the claim, that a difference was detected in the claim's range. Where the episodes per arm
+    already exceed those the test episodes' noise alone would need, the seeds' spread is named as
+    what limits the comparison."""
     u = unit or f"per {per:g}"
     pct = f"{100 * claimed_relative:+.1f} %"
     if math.isnan(base) or base <= 0:
@@ -563,6 +570,15 @@ def resolution_sentence(what: str, claimed_relative: float, base: float, mdd: fl
         return head + "; this comparison has no standard error to size it by (no event on either side)."
     level = f"{100 * power:.0f} % power, two-sided {100 * (1 - confidence):g} %"
     res = f"the comparison detects differences of {mdd:.{digits}f} {u} ({100 * mdd / base:.0f} % of base) at {level}"
+    if interval is not None and not any(math.isnan(x) for x in interval):
+        lo, hi = interval
+        claim, iv = claimed_relative * base, f"[{lo:+.{digits}f}, {hi:+.{digits}f}]"
+        if not lo <= claim <= hi:
+            return (f"{head}; {res}. The measured difference's 95 % interval {iv} excludes the claimed "
+                    f"{claim:+.{digits}f} {u}: the data contradict the claim.")
+        if lo > 0 or hi < 0:
+            return (f"{head}; {res}. The measured difference's 95 % interval {iv} excludes 0 and contains the "
+                    f"claimed {claim:+.{digits}f} {u}: a difference is detected, in the claim's range.")
     if size >= mdd:
         return f"{head}; {res}: the claimed effect lies inside what it resolves."
     below = f"{head}; {res}: the claimed effect is below what it resolves, so *no detectable difference* does not contradict it"
@@ -570,5 +586,9 @@ def resolution_sentence(what: str, claimed_relative: float, base: float, mdd: fl
         times = (mdd / size) ** 2
         return f"{below} (detecting it needs roughly {times:.{1 if times < 10 else 0}f} times the runs per cell here)."
     need = episodes_per_arm(base / per, base * (1 + claimed_relative) / per, confidence, power, variance)
+    if per_arm and per_arm >= need:
+        return (f"{below} (the {trials}' noise alone would let {need:,} per arm detect it and it has {per_arm:,}: "
+                "the spread between training seeds is what limits it, so more seeds, not more test episodes, "
+                "would resolve it).")
     now = f", against {per_arm:,} here" if per_arm else ""
     return f"{below} (detecting it needs at least {need:,} {trials} per arm{now})."

@@ -506,6 +506,24 @@ def test_resolution_sentence_says_whether_the_claim_is_resolved():
     assert "cannot be sized" in stats.resolution_sentence("x", -0.1, 0.0, 1.0)
 
 
+def test_resolution_sentence_reads_the_measured_interval():
+    """The claim -15.5 % of 3.17 per 100 is -0.49: an interval above 0 contradicts it, one around it
+    below 0 detects it, one around 0 and the claim is the MDD's sentence; enough episodes with a
+    too-wide interval name the seeds' spread."""
+    args = ("Ground truth", -0.155, 3.17, 0.76)
+    up = stats.resolution_sentence(*args, per_arm=59_175, interval=(0.24, 1.31))
+    assert "[+0.24, +1.31] excludes the claimed -0.49 per 100: the data contradict the claim" in up
+    assert "does not contradict" not in up
+    down = stats.resolution_sentence(*args, interval=(-0.9, -0.1))
+    assert "excludes 0 and contains the claimed -0.49" in down
+    tie = stats.resolution_sentence(*args, per_arm=59_175, interval=(-0.6, 0.4))
+    need = stats.episodes_per_arm(0.0317, 0.0317 * 0.845)
+    assert "does not contradict it" in tie and need < 59_175
+    assert f"alone would let {need:,} per arm detect it and it has 59,175" in tie and "more seeds" in tie
+    few = stats.resolution_sentence(*args, per_arm=3_000, interval=(-0.6, 0.4))
+    assert f"needs at least {need:,} test episodes per arm, against 3,000 here" in few
+
+
 # --- the long form -----------------------------------------------------------------------------
 
 LONG = 5000

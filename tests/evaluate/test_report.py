@@ -9,7 +9,7 @@ import math
 import pandas as pd
 import pytest
 
-from pdrl.experiments import report
+from pdrl.experiments import report, run_sources
 from pdrl.experiments.episodes import episodes_frame, write_episodes
 from pdrl.experiments.run_sources import read_run_table
 from pdrl.experiments.stats import t_interval, wilson_interval
@@ -200,3 +200,15 @@ def test_a_page_says_which_cells_lack_a_seed(tmp_path):
     meth = pd.read_csv(merged["methods"]).set_index("method")
     assert meth.loc["dqn/base", "seeds"] == 3 and meth.loc["averaged/base", "seeds"] == 2
     assert "Not every cell" not in (tmp_path / "page-s1-2" / "README.md").read_text()
+
+
+def test_the_training_commits_come_from_run_folders_and_published_agents(tmp_path):
+    """A sweep evaluated from published agents (no run_info.json) still names their training commits."""
+    run, agent, bare = tmp_path / "run", tmp_path / "agent", tmp_path / "bare"
+    for d in (run, agent, bare):
+        d.mkdir()
+    (run / "run_info.json").write_text(json.dumps({"git_commit": "1111111aaaa"}))
+    (agent / "manifest.json").write_text(json.dumps({"training_commit": "2222222bbbb"}))
+    sweep = tmp_path / "sweep.json"
+    sweep.write_text(json.dumps({"runs": [str(run), str(agent), str(bare)]}))
+    assert run_sources._run_commits(sweep) == ("1111111", "2222222")

@@ -265,3 +265,23 @@ def test_the_resolution_table_says_how_many_seeds_its_targets_need(tmp_path):
             assert (r["seeds_for_target"] == r["seeds"]) == bool(r["meets_target"])
     page = paths["README.md"].read_text()
     assert f"Fewest seeds per cell that put an ego-caused measure within target (now {seeds}):" in page
+
+
+def test_the_others_collisions_are_table_two_less_the_ego_s(tmp_path):
+    """The page's "What the others cause": per cell and for the mean, collisions minus ego-at-fault."""
+    df = episodes()
+    agent = df["kind"] == "agent"
+    # per run: (seed + episode) % 7 == 0 rear-ended by a replayed follower, e % 9 == 4 its own lane change
+    hit = agent & ((df["seed"] + df["episode"]) % 7 == 0)
+    own = agent & (df["episode"] % 9 == 4) & (df["state"] != "ground_truth")
+    df.loc[hit | own, ["collision", "result"]] = [True, "collision"]
+    df.loc[hit, ["fault", "cause"]] = ["other", "rear_end_by_other"]
+    df.loc[own & ~hit, ["fault", "cause"]] = ["ego", "ego_lane_change"]
+    write_episodes(df, tmp_path)
+    paths = report.write_report(tmp_path, tmp_path / "page")
+    assert "### What the others cause" in paths["README.md"].read_text()
+    read = lambda k: pd.read_csv(tmp_path / "page" / f"{k}.csv").set_index("variant")  # noqa: E731
+    total, ego, other = read("comparison"), read("comparison_ego_fault"), read("comparison_other_fault")
+    for col in ("base", "ground_truth", "predicted", "ground_truth_minus_base", "predicted_minus_base"):
+        assert list(other[col]) == pytest.approx(list(total[col] - ego[col]), rel=1e-4, abs=1e-6, nan_ok=True), col
+    assert other.loc["mean", "base"] > 0 and ego.loc["mean", "base"] > 0 and ego.loc["mean", "ground_truth"] == 0
