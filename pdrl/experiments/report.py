@@ -561,7 +561,7 @@ def _resolution_lines(res: pd.DataFrame) -> list[str]:
         mine = ego[(ego["state"] == s) & ego["seeds_for_target"].notna()]
         if len(mine):
             best = mine.iloc[int(mine["seeds_for_target"].to_numpy().argmin())]
-            fewest.append(f"{StateMode(s).label.lower()} {int(best['seeds_for_target'])} ({best['measure']})")
+            fewest.append(f"{(lambda t: t[0].lower() + t[1:])(StateMode(s).label)} {int(best['seeds_for_target'])} ({best['measure']})")
     if fewest:
         L.append(f"Fewest seeds per cell that put an ego-caused measure within target (now {int(ego['seeds'].min())}): "
                  f"{'; '.join(fewest)}.")
@@ -755,6 +755,10 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
             rows.append(row)
             L.append("| " + " | ".join(line) + " |")
         tables["reactive"] = pd.DataFrame(rows)
+        react = reactive_intentions(runs, meth)
+        if len(react):
+            tables["intentions_reactive"] = react
+            L += ["", *_reactive_intentions_lines(react)]
         vs_r = against_rules(meth, "reactive", "mobil", runs=runs)
         if len(vs_r):
             c = vs_r["verdict"].value_counts()
@@ -777,6 +781,46 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     tables["methods"] = meth
     tables["runs"] = runs
     return "\n".join(L), tables
+
+
+def reactive_intentions(runs: pd.DataFrame, meth: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Predicted minus base in reactive traffic, mean over variants, for the collision number and each
+    ego-caused measure the runs have: where followers brake for the ego, rear-ends by blind followers
+    no longer dominate the collisions (ground truth exists in replay only)."""
+    meth = method_metrics(runs) if meth is None else meth
+    react = runs[(runs["kind"] == "agent") & (runs["traffic"] == "reactive")] if len(runs) else runs
+    if not len(react) or not (react["state"] == "predicted").any():
+        return pd.DataFrame()
+    tables = {"Collisions per 100 episodes": comparison(meth, "reactive", "collisions_per_100", runs=runs)}
+    ego, _ = ego_comparisons(runs, meth, traffic="reactive")
+    tables.update({f"{m.short} ({m.unit})": ego[f"comparison_{m.key}"] for m in EGO_MEASURES
+                   if f"comparison_{m.key}" in ego})
+    rows = []
+    for label, cmp in tables.items():
+        m = cmp[cmp["variant"] == "mean"].iloc[0]
+        if math.isnan(float(m["predicted_minus_base"])):
+            continue
+        rows.append({"measure": label, "base": m["base"], "predicted": m["predicted"],
+                     **{f"predicted_minus_base{k}": m[f"predicted_minus_base{k}"]
+                        for k in ("", "_low", "_high", "_mdd", "_rel_pct")},
+                     "verdict": m["predicted_verdict"]})
+    return pd.DataFrame(rows)
+
+
+def _reactive_intentions_lines(react: pd.DataFrame) -> list[str]:
+    k = len(react)
+    L = ["### The intentions question in reactive traffic (predicted TTLC only)", "",
+         "Mean over the variants, predicted TTLC minus base, on the reactive test episodes; differences as in "
+         f"the replay sections. {k} comparisons at 5 % each: if none differed, at least one would read *lower* or "
+         f"*higher* with a chance of up to {100 * (1 - 0.95 ** k):.0f} % (independent tests), so one verdict "
+         "alone is a lead, not a finding.", "",
+         "| Measure | Base | Predicted TTLC | Pred. - base [95 %] | MDD | Rel. % |", "|---|---|---|---|---|---|"]
+    for _, r in react.iterrows():
+        dg = _digits(float(r["base"]))
+        iv = Interval(r["predicted_minus_base"], r["predicted_minus_base_low"], r["predicted_minus_base_high"], 0)
+        L.append(f"| {r['measure']} | {_f(r['base'], dg)} | {_f(r['predicted'], dg)} | {_signed(iv, dg)} "
+                 f"({r['verdict']}) | {_f(r['predicted_minus_base_mdd'], dg)} | {_f(r['predicted_minus_base_rel_pct'], 1)} |")
+    return L
 
 
 def _copy_into(src: Path, dst: Path) -> None:

@@ -212,3 +212,20 @@ def test_the_training_commits_come_from_run_folders_and_published_agents(tmp_pat
     sweep = tmp_path / "sweep.json"
     sweep.write_text(json.dumps({"runs": [str(run), str(agent), str(bare)]}))
     assert run_sources._run_commits(sweep) == ("1111111", "2222222")
+
+
+def test_the_intentions_question_in_reactive_traffic_is_the_reactive_comparison(tmp_path):
+    """Predicted minus base in reactive traffic: the mean row of comparison(..., "reactive") on the page."""
+    df = episodes(("replay", "reactive"))
+    runs = run_metrics(df)
+    react = report.reactive_intentions(runs).set_index("measure")
+    cmp = report.comparison(method_metrics(runs), "reactive", runs=runs).set_index("variant")
+    row = react.loc["Collisions per 100 episodes"]
+    assert row["predicted_minus_base"] == pytest.approx(cmp.loc["mean", "predicted_minus_base"])
+    assert row["predicted_minus_base"] == pytest.approx(((19 + 24 + 17) - (20 + 22 + 18) + (93 - 36)) / 3 / N * 100 / 2)
+    assert row["verdict"] == cmp.loc["mean", "predicted_verdict"]
+    write_episodes(df, tmp_path)
+    page = report.write_report(tmp_path, tmp_path / "page")["README.md"].read_text()
+    assert "### The intentions question in reactive traffic (predicted TTLC only)" in page
+    assert (tmp_path / "page" / "intentions_reactive.csv").exists()
+    assert report.reactive_intentions(runs[runs["traffic"] == "replay"]).empty
