@@ -561,7 +561,8 @@ def _resolution_lines(res: pd.DataFrame) -> list[str]:
         mine = ego[(ego["state"] == s) & ego["seeds_for_target"].notna()]
         if len(mine):
             best = mine.iloc[int(mine["seeds_for_target"].to_numpy().argmin())]
-            fewest.append(f"{(lambda t: t[0].lower() + t[1:])(StateMode(s).label)} {int(best['seeds_for_target'])} ({best['measure']})")
+            label = StateMode(s).label
+            fewest.append(f"{label[:1].lower() + label[1:]} {int(best['seeds_for_target'])} ({best['measure']})")
     if fewest:
         L.append(f"Fewest seeds per cell that put an ego-caused measure within target (now {int(ego['seeds'].min())}): "
                  f"{'; '.join(fewest)}.")
@@ -881,9 +882,10 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
             t.to_csv(fh, index=False, float_format="%.17g" if name == "runs" else "%.6g", lineterminator="\n")
         paths[name] = out / f"{name}.csv"
     texts = {"methods.md": methods_markdown(meth)}
-    n_eps = int(runs["episodes"].max()) if len(runs) else None
     for suffix, traffic, t2 in table2_by_traffic(meth):
-        texts[f"table2{suffix}.md"] = table2_markdown(t2, episodes=n_eps, traffic=traffic)
+        mine = runs.loc[runs["traffic"] == traffic, "episodes"] if len(runs) else runs
+        texts[f"table2{suffix}.md"] = table2_markdown(t2, episodes=int(mine.max()) if len(mine) else None,
+                                                      traffic=traffic)
     texts[PAGE_JSON] = json.dumps(record, indent=2) + "\n"
     texts["README.md"] = text
     for name, body in texts.items():

@@ -229,3 +229,9 @@ def test_the_intentions_question_in_reactive_traffic_is_the_reactive_comparison(
     assert "### The intentions question in reactive traffic (predicted TTLC only)" in page
     assert (tmp_path / "page" / "intentions_reactive.csv").exists()
     assert report.reactive_intentions(runs[runs["traffic"] == "replay"]).empty
+    # each traffic's Table II names its own test episodes per run (reactive: fewer, as on the page)
+    fewer = df[(df["traffic"] == "replay") | (df["episode"] < N // 2)]
+    write_episodes(fewer, tmp_path / "fewer")
+    paths = report.write_report(tmp_path / "fewer", tmp_path / "fewer-page")
+    assert f" {N // 2} test episodes per run." in paths["table2_reactive.md"].read_text()
+    assert f" {N} test episodes per run." in paths["table2.md"].read_text()
