@@ -883,9 +883,8 @@ def write_report(results: str | Path | Sequence[str | Path], out: str | Path,
         paths[name] = out / f"{name}.csv"
     texts = {"methods.md": methods_markdown(meth)}
     for suffix, traffic, t2 in table2_by_traffic(meth):
-        mine = runs.loc[runs["traffic"] == traffic, "episodes"] if len(runs) else runs
-        texts[f"table2{suffix}.md"] = table2_markdown(t2, episodes=int(mine.max()) if len(mine) else None,
-                                                      traffic=traffic)
+        mine: list[int] = [int(n) for n in runs.loc[runs["traffic"] == traffic, "episodes"]] if len(runs) else []
+        texts[f"table2{suffix}.md"] = table2_markdown(t2, episodes=max(mine) if mine else None, traffic=traffic)
     texts[PAGE_JSON] = json.dumps(record, indent=2) + "\n"
     texts["README.md"] = text
     for name, body in texts.items():
