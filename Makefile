@@ -89,8 +89,10 @@ train-dense: $(STAMP)
 
 # the grid's published agents and the rule drivers in each traffic condition (and the dense-trained DQN
 # where published), 1,000 test episodes each, then the section on the results page
+# the grid's seeds 1-3 (the results page's), also once more seeds are published; CONDITION_AGENTS="..." for others
+CONDITION_AGENTS ?= docs/results/agents/*__s[123]__*/
 conditions: convert-conditions
-	$(PY) -m pdrl conditions docs/results/agents/*/ $(if $(wildcard docs/results/agents-dense/*),--trained-for dense=docs/results/agents-dense) \
+	$(PY) -m pdrl conditions $(CONDITION_AGENTS) $(if $(wildcard docs/results/agents-dense/*),--trained-for dense=docs/results/agents-dense) \
 		--episodes 1000 --out results/conditions
 	$(PY) -m pdrl report docs/results --conditions results/conditions --out docs/results
 
