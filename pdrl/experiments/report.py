@@ -624,6 +624,124 @@ _FOREST_TEXT = ("Each row: the difference to base with its 95 % interval (the me
                 "base rate.")
 
 
+def _ego_lines(runs: pd.DataFrame, ego_tables: Mapping[str, pd.DataFrame], forests: Mapping[str, object]) -> list[str]:
+    """The page's section on the ego-caused measures (replay): one table per measure the runs have."""
+    agents = runs[(runs["kind"] == "agent") & (runs["traffic"] == "replay")] if len(runs) else runs
+    L = ["", "## What the ego causes: the same question on ego-caused measures (replay traffic)", "",
+          "Collisions also count rear-ends by blind replayed followers, which no intention can prevent. Below, "
+          "ground truth minus base and predicted minus base per variant and their mean over variants for the "
+          "measures the ego itself causes, each difference with its 95 % interval, its MDD (80 % power) and "
+          "the relative difference to base (Rel. %: (x - base) / base; for the mean, the mean difference over "
+          "the mean base), and whether the paper's mean improvements in collisions (15.5 % with ground-truth "
+          "TTLC, 8.2 % with predicted), applied to the measure, lie inside what the mean over variants resolves."]
+    for m in EGO_MEASURES:
+        t = ego_tables.get(f"comparison_{m.key}")
+        if t is None:
+            continue
+        sub = runs[measured(runs, m.metric)]
+        digits = _digits(float(t.loc[t["variant"] == "mean", "base"].iloc[0]))
+        have, of = int(measured(agents, m.metric).sum()), len(agents)
+        L += ["", f"### {m.title}", "", m.text + ("" if have == of else
+              f" From the {have} of {of} agent runs that have it (the others were evaluated before it existed)."), ""]
+        L += _comparison_lines(t, paper=False, relative=True, digits=digits)
+        L += ["", *resolution_lines(t, sub, measure=m)]
+        figure = f"forest_{m.key}.png"
+        if figure in forests:
+            L += ["", f"![forest_{m.key}]({figure})", "",
+                  f"The ego-caused measure that resolves most (smallest MDD relative to its base rate). {_FOREST_TEXT}"]
+    return L
+
+
+def _others_lines(runs: pd.DataFrame, meth: pd.DataFrame, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """The collisions not of the ego's making, where the runs record them; adds ``comparison_other_fault``."""
+    L: list[str] = []
+    agents = runs[(runs["kind"] == "agent") & (runs["traffic"] == "replay")] if len(runs) else runs
+    if len(agents) and measured(agents, "other_fault_per_100").any():
+        others = comparison(meth, "replay", "other_fault_per_100", runs=runs)
+        tables["comparison_other_fault"] = others
+        L += ["", "### What the others cause: collisions per 100 test episodes not of the ego's making", "",
+              "Rear-ends by replayed followers and cut-ins by replayed vehicles, which follow their recording "
+              "whatever the ego does. Table II is this plus the ego-at-fault collisions above; a change here is "
+              "a change in how the ego exposes itself to vehicles that cannot react to it (where it drives, how "
+              "it brakes), not in the collisions it causes. Differences as for Table II.", ""]
+        L += _comparison_lines(others, paper=False, relative=True)
+    return L
+
+
+def _rule_lines(meth: pd.DataFrame, traffics: Sequence[str]) -> list[str]:
+    """The rule-based drivers' rows, per traffic."""
+    L = ["", "## Rule-based drivers on the same episodes", "",
+          "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
+          "|---|---|---|---|---|---|---|"]
+    for traffic in traffics:
+        for name in RULE_ROWS:
+            for _, m in meth[(meth["kind"] == "rule") & (meth["variant"] == name) & (meth["traffic"] == traffic)].iterrows():
+                L.append(f"| {method_label(m)} | {traffic} | {_ci(_interval(m))} | {_ci(_interval(m, 'ego_fault_per_100'))} | "
+                         f"{_ci(_interval(m, 'other_fault_per_100'))} | {_f(m['mean_speed_mps'])} | {_f(m['return_mean'], 3)} |")
+    return L
+
+
+def _mobil_lines(runs: pd.DataFrame, meth: pd.DataFrame, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """Each agent cell against MOBIL on replay traffic; adds ``agents_vs_mobil``."""
+    L: list[str] = []
+    vs = against_rules(meth, "replay", "mobil", runs=runs)
+    tables["agents_vs_mobil"] = vs
+    if len(vs):
+        counts = vs["verdict"].value_counts()
+        L += ["", "## Agents against MOBIL (replay traffic)", "",
+              f"Of {len(vs)} agent cells: {int(counts.get('fewer', 0))} collide less than MOBIL, "
+              f"{int(counts.get('more', 0))} more, {int(counts.get('no detectable difference', 0) + counts.get('no interval', 0))} "
+              "not distinguishable (95 %).", "",
+              "| Agent | Collisions /100 | minus MOBIL | MDD | Verdict |", "|---|---|---|---|---|"]
+        for _, r in vs.iterrows():
+            L.append(f"| {r['method']} | {_f(r['collisions_per_100'])} | "
+                     f"{_signed(Interval(r['minus_rule'], r['minus_rule_low'], r['minus_rule_high'], 0))} | "
+                     f"{_f(r['minus_rule_mdd'])} | {r['verdict']} |")
+    return L
+
+
+def _reactive_lines(runs: pd.DataFrame, meth: pd.DataFrame, cells: Cells, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """Trained on replay, tested on reactive traffic, and the intentions question there; adds
+    ``reactive``, ``intentions_reactive`` and ``agents_vs_mobil_reactive``."""
+    L = ["", "## Trained on replay, tested on reactive traffic", "",
+          "Ground-truth TTLC exists in replay only (the recorded labels describe recorded trajectories), so "
+          "its agents are not in this table; intention-MOBIL reads the predicted intentions here.", "",
+          "| Variant | Base, replay | Base, reactive | reactive - replay | Predicted, replay | Predicted, reactive | reactive - replay |",
+          "|---|---|---|---|---|---|---|"]
+    rows = []
+    rates = {t: rate_table(runs, t) for t in ("replay", "reactive")}
+    for v in variant_names():
+        line = [variant_label(v)]
+        row: dict[str, object] = {"variant": v}
+        for s in ("base", "predicted"):
+            a, b = _interval(cells.get(v, s, "replay")), _interval(cells.get(v, s, "reactive"))
+            key = ("agent", v, s)
+            if key in rates["replay"] and key in rates["reactive"]:
+                d = _scaled(rate_interval([(1.0, rates["reactive"][key]), (-1.0, rates["replay"][key])]))
+            else:
+                d = Interval(math.nan, math.nan, math.nan, 0)
+            mdd = interval_mdd(d)
+            line += [_ci(a), _ci(b), f"{_signed(d)} ({verdict(d)}; MDD {_f(mdd)})" if not math.isnan(d.estimate) else "–"]
+            row.update({f"{s}_replay": a.estimate, f"{s}_reactive": b.estimate, f"{s}_reactive_low": b.low,
+                        f"{s}_reactive_high": b.high, f"{s}_reactive_minus_replay": d.estimate,
+                        f"{s}_reactive_minus_replay_low": d.low, f"{s}_reactive_minus_replay_high": d.high,
+                        f"{s}_reactive_minus_replay_mdd": mdd})
+        rows.append(row)
+        L.append("| " + " | ".join(line) + " |")
+    tables["reactive"] = pd.DataFrame(rows)
+    react = reactive_intentions(runs, meth)
+    if len(react):
+        tables["intentions_reactive"] = react
+        L += ["", *_reactive_intentions_lines(react)]
+    vs_r = against_rules(meth, "reactive", "mobil", runs=runs)
+    if len(vs_r):
+        c = vs_r["verdict"].value_counts()
+        L += ["", f"Against MOBIL on reactive traffic: of {len(vs_r)} agent cells {int(c.get('fewer', 0))} collide less, "
+                  f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
+        tables["agents_vs_mobil_reactive"] = vs_r
+    return L
+
+
 def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None, command: str = "pdrl report",
                     figures: Sequence[str] = (), conditions: ConditionTables | None = None,
                     ) -> tuple[str, dict[str, pd.DataFrame]]:
@@ -669,38 +787,8 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     forests = page_forests(tables)
     if "forest.png" in forests:
         L += ["", "![forest](forest.png)", "", _FOREST_TEXT]
-    agents = runs[(runs["kind"] == "agent") & (runs["traffic"] == "replay")] if len(runs) else runs
-    L += ["", "## What the ego causes: the same question on ego-caused measures (replay traffic)", "",
-          "Collisions also count rear-ends by blind replayed followers, which no intention can prevent. Below, "
-          "ground truth minus base and predicted minus base per variant and their mean over variants for the "
-          "measures the ego itself causes, each difference with its 95 % interval, its MDD (80 % power) and "
-          "the relative difference to base (Rel. %: (x - base) / base; for the mean, the mean difference over "
-          "the mean base), and whether the paper's mean improvements in collisions (15.5 % with ground-truth "
-          "TTLC, 8.2 % with predicted), applied to the measure, lie inside what the mean over variants resolves."]
-    for m in EGO_MEASURES:
-        t = ego_tables.get(f"comparison_{m.key}")
-        if t is None:
-            continue
-        sub = runs[measured(runs, m.metric)]
-        digits = _digits(float(t.loc[t["variant"] == "mean", "base"].iloc[0]))
-        have, of = int(measured(agents, m.metric).sum()), len(agents)
-        L += ["", f"### {m.title}", "", m.text + ("" if have == of else
-              f" From the {have} of {of} agent runs that have it (the others were evaluated before it existed)."), ""]
-        L += _comparison_lines(t, paper=False, relative=True, digits=digits)
-        L += ["", *resolution_lines(t, sub, measure=m)]
-        figure = f"forest_{m.key}.png"
-        if figure in forests:
-            L += ["", f"![forest_{m.key}]({figure})", "",
-                  f"The ego-caused measure that resolves most (smallest MDD relative to its base rate). {_FOREST_TEXT}"]
-    if len(agents) and measured(agents, "other_fault_per_100").any():
-        others = comparison(meth, "replay", "other_fault_per_100", runs=runs)
-        tables["comparison_other_fault"] = others
-        L += ["", "### What the others cause: collisions per 100 test episodes not of the ego's making", "",
-              "Rear-ends by replayed followers and cut-ins by replayed vehicles, which follow their recording "
-              "whatever the ego does. Table II is this plus the ego-at-fault collisions above; a change here is "
-              "a change in how the ego exposes itself to vehicles that cannot react to it (where it drives, how "
-              "it brakes), not in the collisions it causes. Differences as for Table II.", ""]
-        L += _comparison_lines(others, paper=False, relative=True)
+    L += _ego_lines(runs, ego_tables, forests)
+    L += _others_lines(runs, meth, tables)
     if missing:
         L += ["", f"Not in these runs: {'; '.join(m.short for m in missing)} (the runs were evaluated before the "
                   "safety measures existed, so their columns are empty): no table."]
@@ -708,64 +796,10 @@ def report_markdown(runs: pd.DataFrame, record: Mapping[str, Any] | None = None,
     if len(res):
         tables["resolution"] = res
         L += ["", *_resolution_lines(res)]
-    L += ["", "## Rule-based drivers on the same episodes", "",
-          "| Driver | Traffic | Collisions /100 | Ego at fault /100 | Others at fault /100 | Mean speed (m/s) | Return |",
-          "|---|---|---|---|---|---|---|"]
-    for traffic in traffics:
-        for name in RULE_ROWS:
-            for _, m in meth[(meth["kind"] == "rule") & (meth["variant"] == name) & (meth["traffic"] == traffic)].iterrows():
-                L.append(f"| {method_label(m)} | {traffic} | {_ci(_interval(m))} | {_ci(_interval(m, 'ego_fault_per_100'))} | "
-                         f"{_ci(_interval(m, 'other_fault_per_100'))} | {_f(m['mean_speed_mps'])} | {_f(m['return_mean'], 3)} |")
-    vs = against_rules(meth, "replay", "mobil", runs=runs)
-    tables["agents_vs_mobil"] = vs
-    if len(vs):
-        counts = vs["verdict"].value_counts()
-        L += ["", "## Agents against MOBIL (replay traffic)", "",
-              f"Of {len(vs)} agent cells: {int(counts.get('fewer', 0))} collide less than MOBIL, "
-              f"{int(counts.get('more', 0))} more, {int(counts.get('no detectable difference', 0) + counts.get('no interval', 0))} "
-              "not distinguishable (95 %).", "",
-              "| Agent | Collisions /100 | minus MOBIL | MDD | Verdict |", "|---|---|---|---|---|"]
-        for _, r in vs.iterrows():
-            L.append(f"| {r['method']} | {_f(r['collisions_per_100'])} | "
-                     f"{_signed(Interval(r['minus_rule'], r['minus_rule_low'], r['minus_rule_high'], 0))} | "
-                     f"{_f(r['minus_rule_mdd'])} | {r['verdict']} |")
+    L += _rule_lines(meth, traffics)
+    L += _mobil_lines(runs, meth, tables)
     if "reactive" in traffics:
-        L += ["", "## Trained on replay, tested on reactive traffic", "",
-              "Ground-truth TTLC exists in replay only (the recorded labels describe recorded trajectories), so "
-              "its agents are not in this table; intention-MOBIL reads the predicted intentions here.", "",
-              "| Variant | Base, replay | Base, reactive | reactive - replay | Predicted, replay | Predicted, reactive | reactive - replay |",
-              "|---|---|---|---|---|---|---|"]
-        rows = []
-        rates = {t: rate_table(runs, t) for t in ("replay", "reactive")}
-        for v in variant_names():
-            line = [variant_label(v)]
-            row: dict[str, object] = {"variant": v}
-            for s in ("base", "predicted"):
-                a, b = _interval(cells.get(v, s, "replay")), _interval(cells.get(v, s, "reactive"))
-                key = ("agent", v, s)
-                if key in rates["replay"] and key in rates["reactive"]:
-                    d = _scaled(rate_interval([(1.0, rates["reactive"][key]), (-1.0, rates["replay"][key])]))
-                else:
-                    d = Interval(math.nan, math.nan, math.nan, 0)
-                mdd = interval_mdd(d)
-                line += [_ci(a), _ci(b), f"{_signed(d)} ({verdict(d)}; MDD {_f(mdd)})" if not math.isnan(d.estimate) else "–"]
-                row.update({f"{s}_replay": a.estimate, f"{s}_reactive": b.estimate, f"{s}_reactive_low": b.low,
-                            f"{s}_reactive_high": b.high, f"{s}_reactive_minus_replay": d.estimate,
-                            f"{s}_reactive_minus_replay_low": d.low, f"{s}_reactive_minus_replay_high": d.high,
-                            f"{s}_reactive_minus_replay_mdd": mdd})
-            rows.append(row)
-            L.append("| " + " | ".join(line) + " |")
-        tables["reactive"] = pd.DataFrame(rows)
-        react = reactive_intentions(runs, meth)
-        if len(react):
-            tables["intentions_reactive"] = react
-            L += ["", *_reactive_intentions_lines(react)]
-        vs_r = against_rules(meth, "reactive", "mobil", runs=runs)
-        if len(vs_r):
-            c = vs_r["verdict"].value_counts()
-            L += ["", f"Against MOBIL on reactive traffic: of {len(vs_r)} agent cells {int(c.get('fewer', 0))} collide less, "
-                      f"{int(c.get('more', 0))} more, the others are not distinguishable (95 %)."]
-            tables["agents_vs_mobil_reactive"] = vs_r
+        L += _reactive_lines(runs, meth, cells, tables)
     if conditions is not None:
         L += ["", *page_lines(conditions)]
         tables["conditions"] = conditions.table
