@@ -528,6 +528,15 @@ def seeds_for_target(half_width: float, target: float, seeds: int) -> float:
     return float(math.ceil(seeds * (half_width / target) ** 2 - 1e-9))
 
 
+def _digits_apart(x: float, target: float, digits: int) -> int:
+    """Decimals (``digits`` or up to 3 more) at which ``x`` no longer prints as ``target``, so that a
+    half-width just above its target does not read "0.30 | not met (≤ 0.30)"."""
+    for d in range(digits, digits + 4):
+        if math.isnan(x) or math.isnan(target) or x == target or _f(x, d) != _f(target, d):
+            return d
+    return digits + 3
+
+
 def _resolution_lines(res: pd.DataFrame) -> list[str]:
     if not len(res):
         return []
@@ -546,7 +555,8 @@ def _resolution_lines(res: pd.DataFrame) -> list[str]:
         dg = _digits(r["base"])
         iv = Interval(r["difference"], r["low"], r["high"], 0)
         L.append(f"| {r['measure']} | {StateMode(r['state']).label} | {_f(r['base'], dg)} | {_signed(iv, dg)} | "
-                 f"{_f(r['half_width'], dg)} | {_f(r['half_width_pct_of_base'], 1)} | "
+                 f"{_f(r['half_width'], _digits_apart(r['half_width'], r['target_half_width'], dg))} | "
+                 f"{_f(r['half_width_pct_of_base'], 1)} | "
                  f"{'met' if r['meets_target'] else 'not met'} (≤ {_f(r['target_half_width'], dg)}) | "
                  f"{_f(r['mdd_pct_of_base'], 1)} | {_f(r['paper_change_pct'], 1)} | "
                  f"{int(r['seeds'])} / {_f(r['seeds_for_target'], 0)} |")

@@ -253,6 +253,14 @@ def test_seeds_for_target_projects_the_variance_as_one_over_seeds():
     assert math.isnan(report.seeds_for_target(0.2, 0.1, 0))
 
 
+def test_a_half_width_just_over_its_target_prints_apart_from_it():
+    """The 10-seed page's predicted collision half-width, 0.301067 against 0.30, printed "0.30"."""
+    assert report._digits_apart(0.301067, 0.3, 2) == 3
+    assert report._digits_apart(0.2886, 0.3, 2) == 2
+    assert report._digits_apart(0.3, 0.3, 2) == 2
+    assert report._digits_apart(0.30000001, 0.3, 2) == 5
+
+
 def test_the_resolution_table_says_how_many_seeds_its_targets_need(tmp_path):
     write_episodes(episodes(), tmp_path)
     paths = report.write_report(tmp_path, tmp_path / "page")
