@@ -68,9 +68,14 @@ COLUMNS: tuple[Column, ...] = (
     Column("hard_brakes", "int64", "ego decelerations beyond b_safe = 4 m/s^2 (consecutive steps count once)",
            default=0),
     Column("decel_max_mps2", "float64", "largest ego deceleration (m/s^2)"),
+    Column("cpu_capability", "str", 'instruction set of torch\'s CPU kernels in the process that played the '
+           'episode ("AVX512", "AVX2", ...; "" not recorded): predicted-state episodes replay alike only on '
+           "the same kind", default=""),
 )
 EPISODE_COLUMNS = [c.name for c in COLUMNS]
 """Columns of the per-episode file, in order."""
+ADDED_LATER = ("cpu_capability",)
+"""Columns a per-episode file written before them may lack: read as their default."""
 _FLOATS = tuple(c.name for c in COLUMNS if c.dtype == "float64")
 
 
@@ -172,6 +177,9 @@ def read_episodes(path: str | Path) -> pd.DataFrame:
         df = pd.read_parquet(p)
     else:  # empty strings are meaningful in fault/cause; only the float columns have NaN
         df = pd.read_csv(p, keep_default_na=False, na_values={c: ["", "NaN", "nan"] for c in _FLOATS})
+    for c in COLUMNS:
+        if c.name in ADDED_LATER and c.name not in df.columns:
+            df[c.name] = c.default
     missing = [c for c in EPISODE_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{p}: missing column(s) {missing}; expected {EPISODE_COLUMNS}")

@@ -12,6 +12,7 @@ that file alone.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -376,8 +377,15 @@ def run_episode(env, policy, spec: EpisodeSpec) -> dict[str, Any]:
         if decisions >= MAX_DECISIONS:
             raise RuntimeError(f"episode {spec} did not end after {MAX_DECISIONS} decisions")
     row = outcome(info, bool(terminated), bool(truncated))
-    row.update({"return": total, "decisions": decisions})
+    row.update({"return": total, "decisions": decisions, "cpu_capability": _cpu_capability()})
     return row
+
+
+@functools.cache
+def _cpu_capability() -> str:
+    from pdrl.experiments.train import cpu_capability
+
+    return cpu_capability() or ""
 
 
 def evaluate_chunk(task: tuple[Method, tuple[EpisodeSpec, ...]] | tuple[Method, tuple[EpisodeSpec, ...], str]

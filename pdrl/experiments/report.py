@@ -394,7 +394,24 @@ def _grid_text(record: Mapping[str, Any], runs: pd.DataFrame) -> str:
         text += (" Not every cell has every seed (the grid is not finished): "
                  + "; ".join(f"{label} has seed{'s' if len(have) > 1 else ''} {', '.join(map(str, have))}"
                              for label, have in short) + ".")
-    return text
+    return text + _cpu_text(runs)
+
+
+def _cpu_text(runs: pd.DataFrame) -> str:
+    """Which CPU kinds played the agents' test episodes, by seed (predicted-state ones replay alike only on
+    the same kind)."""
+    if "cpu_capability" not in runs.columns or not len(runs):
+        return ""
+    agents = runs[runs["kind"] == "agent"]
+    kinds = agents["cpu_capability"].fillna("").astype(str)
+    if not len(agents) or not kinds.str.len().any():
+        return ""
+    by_kind = {k or "not recorded": sorted({int(s) for s in agents.loc[kinds == k, "seed"]})
+               for k in sorted(set(kinds), key=lambda k: (k == "", k))}
+    return (" CPU kind that played the agents' test episodes (torch's CPU capability; predicted-state "
+            "episodes replay alike only on the same kind): "
+            + "; ".join(f"{k}: seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}" for k, s in by_kind.items())
+            + ".")
 
 
 def resolution_lines(cmp: pd.DataFrame, runs: pd.DataFrame, traffic: str = "replay",

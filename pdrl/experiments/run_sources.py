@@ -22,14 +22,15 @@ from typing import Any
 import pandas as pd
 
 from pdrl.experiments.episodes import read_episodes
-from pdrl.experiments.tables import METRICS, PROPORTIONS, RUN_KEYS, SAFETY_COLUMNS, run_metrics, sort_runs
+from pdrl.experiments.tables import (METRICS, PROPORTIONS, RUN_KEYS, SAFETY_COLUMNS, cpu_kinds, run_metrics,
+                                     sort_runs)
 
 RUNS_CSV = "runs.csv"
 PAGE_JSON = "page.json"
 SWEEP_JSON = "sweep.json"
 TRAINING_KEYS = ("scenario", "traffic", "episodes", "timesteps", "train_extra")
 """The sweep settings two parts must share to be one grid."""
-_TEXT = ["kind", "method", "variant", "state", "traffic", "run"]
+_TEXT = ["kind", "method", "variant", "state", "traffic", "run", "cpu_capability"]
 _NUMBERS = ["episodes", "collisions", "distance_km", *METRICS,
             *(f"{m}_{end}" for m in PROPORTIONS for end in ("low", "high"))]
 
@@ -78,6 +79,8 @@ def read_run_table(path: str | Path) -> pd.DataFrame:
     for c in SAFETY_COLUMNS:  # a page written before the safety measures: they are unknown
         if c not in df.columns:
             df[c] = math.nan
+    if "cpu_capability" not in df.columns:  # a page written before it was recorded
+        df["cpu_capability"] = ""
     missing = [c for c in RUN_KEYS + _NUMBERS if c not in df.columns]
     if missing:
         raise ValueError(f"{path}: column {missing[0]!r} missing (and {len(missing) - 1} more); expected a run "
@@ -147,8 +150,8 @@ def merge_runs(sources: Sequence[RunSource]) -> pd.DataFrame:
         for _, r in s.runs.iterrows():
             key = tuple(r[k] for k in RUN_KEYS)
             if key not in seen:
-                seen[key] = (s.path, r)
-                rows.append(r)
+                seen[key] = (s.path, r.copy())
+                rows.append(seen[key][1])
                 continue
             path, first = seen[key]
             for c in _NUMBERS:
@@ -157,6 +160,8 @@ def merge_runs(sources: Sequence[RunSource]) -> pd.DataFrame:
                     raise ValueError(f"run {label} is in {path} and in {s.path} with different results: "
                                      f"field {c!r} is {first[c]} in one and {r[c]} in the other (not the same "
                                      "code, data or test episodes?)")
+            # the same results on each part's CPU kind: the run is reproduced on all of them
+            first["cpu_capability"] = cpu_kinds([first.get("cpu_capability", ""), r.get("cpu_capability", "")])
     return sort_runs(pd.DataFrame(rows).reset_index(drop=True))
 
 

@@ -149,8 +149,14 @@ def run_metrics(episodes: pd.DataFrame, confidence: float = 0.95) -> pd.DataFram
         for m in METRIC_TABLE:
             if m.value is not None:
                 row[m.name] = m.value(g)
+        row["cpu_capability"] = cpu_kinds(g["cpu_capability"] if "cpu_capability" in g else ())
         rows.append(row)
     return sort_runs(pd.DataFrame(rows))
+
+
+def cpu_kinds(values) -> str:
+    """The CPU kinds that played a run's episodes, "+"-joined ("AVX2", "AVX2+AVX512"; "" not recorded)."""
+    return "+".join(sorted({k for v in values if isinstance(v, str) for k in v.split("+") if k}))
 
 
 def sort_runs(runs: pd.DataFrame) -> pd.DataFrame:

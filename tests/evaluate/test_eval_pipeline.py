@@ -31,6 +31,22 @@ def test_per_episode_file(evaluated):
     assert (df.loc[~df.collision, "fault"] == "").all()
     assert (~df["collision"]).any() and (df["result"] == "success").any()
     assert df.loc[df.method == "random", "lane_changes"].sum() > 0
+    # each episode says which CPU kind played it (predicted-state numbers depend on it)
+    import torch
+
+    assert set(df["cpu_capability"]) == {torch.backends.cpu.get_cpu_capability()}
+
+
+def test_a_per_episode_file_written_before_the_cpu_kind_reads_as_not_recorded(evaluated, tmp_path):
+    out, df, _ = evaluated
+    old = pd.read_csv(out / "episodes.csv", keep_default_na=False).drop(columns=["cpu_capability"])
+    old.to_csv(tmp_path / "episodes.csv", index=False)
+    back = read_episodes(tmp_path / "episodes.csv")
+    assert (back["cpu_capability"] == "").all()
+    pd.testing.assert_frame_equal(back.drop(columns=["cpu_capability"]), df.drop(columns=["cpu_capability"]))
+    old.drop(columns=["decisions"]).to_csv(tmp_path / "episodes.csv", index=False)  # others are still required
+    with pytest.raises(ValueError, match=r"missing column\(s\) \['decisions'\]"):
+        read_episodes(tmp_path / "episodes.csv")
 
 
 def test_table2_agrees_with_the_file(evaluated):

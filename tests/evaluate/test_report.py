@@ -142,6 +142,40 @@ def test_a_grid_evaluated_in_parts_gives_the_page_of_the_whole(tmp_path):
     assert "forest.png" in again and json.loads(again["page.json"].read_text())["curves"] == ""
 
 
+def test_the_page_says_which_cpu_kind_played_each_seed(tmp_path):
+    df = episodes()
+    df["cpu_capability"] = df["seed"].map({0: "AVX2", 1: "AVX512", 2: "AVX512", 3: "AVX2"})
+    old = _part(df, (1, 2), tmp_path / "s1-2")
+    page = report.write_report(old, tmp_path / "page-s1-2")
+    # a page written before the CPU kind was recorded: its runs are "not recorded"
+    runs = pd.read_csv(page["runs"]).drop(columns=["cpu_capability"])
+    runs.to_csv(page["runs"], index=False)
+    (tmp_path / "s1-2" / "episodes.csv").unlink()
+    assert (read_run_table(page["runs"])["cpu_capability"] == "").all()
+    rules_again = df.copy()
+    rules_again.loc[rules_again["kind"] == "rule", "cpu_capability"] = "AVX2"
+    merged = report.write_report([tmp_path / "page-s1-2", _part(rules_again, (3,), tmp_path / "s3")],
+                                 tmp_path / "merged")
+    text = merged["README.md"].read_text()
+    assert "CPU kind that played the agents' test episodes" in text
+    assert "AVX2: seed 3; not recorded: seeds 1, 2." in text
+    m = read_run_table(merged["runs"])
+    assert set(m.loc[m["kind"] == "rule", "cpu_capability"]) == {"AVX2"}  # the rule drivers: now known
+    assert set(m.loc[m["seed"] == 3, "cpu_capability"]) == {"AVX2"}
+    # a run with the same results on two kinds is reproduced on both
+    both = report.write_report([tmp_path / "merged", _part(df, (3,), tmp_path / "s3-avx512")], tmp_path / "both")
+    b = read_run_table(both["runs"])
+    assert set(b.loc[b["kind"] == "rule", "cpu_capability"]) == {"AVX2"}
+    df512 = df.copy()
+    df512["cpu_capability"] = "AVX512"
+    again = report.write_report([tmp_path / "merged", _part(df512, (3,), tmp_path / "s3-512")], tmp_path / "again")
+    a = read_run_table(again["runs"])
+    assert set(a.loc[a["seed"] == 3, "cpu_capability"]) == {"AVX2+AVX512"}
+    # no kind recorded anywhere: the page says nothing of it
+    plain = report.write_report(_part(episodes(), (1, 2, 3), tmp_path / "plain"), tmp_path / "plain-page")
+    assert "CPU kind" not in plain["README.md"].read_text()
+
+
 def test_parts_that_disagree_are_refused(tmp_path):
     df = episodes()
     a = _part(df, (1, 2), tmp_path / "a", sweep={"episodes": 7000, "traffic": "replay"})
