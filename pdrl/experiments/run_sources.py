@@ -22,8 +22,15 @@ from typing import Any
 import pandas as pd
 
 from pdrl.experiments.episodes import read_episodes
-from pdrl.experiments.tables import (METRICS, PROPORTIONS, RUN_KEYS, SAFETY_COLUMNS, cpu_kinds, run_metrics,
-                                     sort_runs)
+from pdrl.experiments.tables import (
+    METRICS,
+    PROPORTIONS,
+    RUN_KEYS,
+    SAFETY_COLUMNS,
+    cpu_kinds,
+    run_metrics,
+    sort_runs,
+)
 
 RUNS_CSV = "runs.csv"
 PAGE_JSON = "page.json"
