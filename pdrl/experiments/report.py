@@ -60,6 +60,7 @@ from pdrl.experiments.tables import (
     METRIC_TABLE,
     PROPORTIONS,
     _fmt_ci,
+    agents_in,
     method_label,
     method_metrics,
     methods_markdown,
@@ -358,7 +359,7 @@ def against_rules(meth: pd.DataFrame, traffic: str = "replay", rule: str = "mobi
     r = _interval(rule_row)
     rates = rate_table(runs, traffic) if runs is not None else None
     rows = []
-    for _, m in meth[(meth["kind"] == "agent") & (meth["traffic"] == traffic)].iterrows():
+    for _, m in agents_in(meth, traffic).iterrows():
         a = _interval(m)
         if rates is None:
             d = difference(a, r)
@@ -651,14 +652,9 @@ _FOREST_TEXT = ("Each row: the difference to base with its 95 % interval (the me
                 "base rate.")
 
 
-def _agent_runs(runs: pd.DataFrame, traffic: str) -> pd.DataFrame:
-    """The agents' runs in one traffic (an empty table stays as it is)."""
-    return runs[(runs["kind"] == "agent") & (runs["traffic"] == traffic)] if len(runs) else runs
-
-
 def _ego_lines(runs: pd.DataFrame, ego_tables: Mapping[str, pd.DataFrame], forests: Mapping[str, object]) -> list[str]:
     """The page's section on the ego-caused measures (replay): one table per measure the runs have."""
-    agents = _agent_runs(runs, "replay")
+    agents = agents_in(runs, "replay")
     L = ["", "## What the ego causes: the same question on ego-caused measures (replay traffic)", "",
           "Collisions also count rear-ends by blind replayed followers, which no intention can prevent. Below, "
           "ground truth minus base and predicted minus base per variant and their mean over variants for the "
@@ -687,7 +683,7 @@ def _ego_lines(runs: pd.DataFrame, ego_tables: Mapping[str, pd.DataFrame], fores
 def _others_lines(runs: pd.DataFrame, meth: pd.DataFrame, tables: dict[str, pd.DataFrame]) -> list[str]:
     """The collisions not of the ego's making, where the runs record them; adds ``comparison_other_fault``."""
     L: list[str] = []
-    agents = _agent_runs(runs, "replay")
+    agents = agents_in(runs, "replay")
     if len(agents) and measured(agents, "other_fault_per_100").any():
         others = comparison(meth, "replay", "other_fault_per_100", runs=runs)
         tables["comparison_other_fault"] = others
@@ -855,7 +851,7 @@ def reactive_intentions(runs: pd.DataFrame, meth: pd.DataFrame | None = None) ->
     ego-caused measure the runs have: where followers brake for the ego, rear-ends by blind followers
     no longer dominate the collisions (ground truth exists in replay only)."""
     meth = method_metrics(runs) if meth is None else meth
-    react = _agent_runs(runs, "reactive")
+    react = agents_in(runs, "reactive")
     if not len(react) or not (react["state"] == "predicted").any():
         return pd.DataFrame()
     tables = {"Collisions per 100 episodes": comparison(meth, "reactive", "collisions_per_100", runs=runs)}

@@ -205,13 +205,18 @@ def method_metrics(runs: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
+def agents_in(table: pd.DataFrame, traffic: str) -> pd.DataFrame:
+    """The agents' rows of an episode, run or method table in one traffic (an empty table stays as it is)."""
+    return table[(table["kind"] == "agent") & (table["traffic"] == traffic)] if len(table) else table
+
+
 def table2(episodes: pd.DataFrame, traffic: str = "replay", confidence: float = 0.95) -> pd.DataFrame:
     """The paper's Table II from the per-episode table.
 
     Rows: the five variants (in the paper's order; other variants after them).
     Collision number = collisions per 100 test episodes, mean over training seeds, with
     its 95 % interval; improvement % = (base - x) / base * 100. Missing cells are NaN."""
-    agents = episodes[(episodes["kind"] == "agent") & (episodes["traffic"] == traffic)]
+    agents = agents_in(episodes, traffic)
     return table2_from_methods(method_metrics(run_metrics(agents, confidence), confidence) if len(agents)
                                else pd.DataFrame(), traffic)
 
@@ -226,8 +231,7 @@ def table2_by_traffic(meth: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]
 
 def table2_from_methods(meth: pd.DataFrame, traffic: str = "replay") -> pd.DataFrame:
     """Table II from the method table (:func:`method_metrics`): its agents in ``traffic``."""
-    if len(meth):
-        meth = meth[(meth["kind"] == "agent") & (meth["traffic"] == traffic)]
+    meth = agents_in(meth, traffic)
     if not len(meth):
         meth = pd.DataFrame(columns=METHOD_KEYS + ["seeds", "collisions_per_100", "collisions_per_100_low",
                                                    "collisions_per_100_high"])
