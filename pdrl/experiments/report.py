@@ -549,10 +549,9 @@ def seeds_for_target(half_width: float, target: float, seeds: int) -> float:
 def _digits_apart(x: float, target: float, digits: int) -> int:
     """Decimals (``digits`` or up to 3 more) at which ``x`` no longer prints as ``target``, so that a
     half-width just above its target does not read "0.30 | not met (≤ 0.30)"."""
-    for d in range(digits, digits + 4):
-        if math.isnan(x) or math.isnan(target) or x == target or _f(x, d) != _f(target, d):
-            return d
-    return digits + 3
+    if math.isnan(x) or math.isnan(target) or x == target:
+        return digits
+    return next((d for d in range(digits, digits + 3) if _f(x, d) != _f(target, d)), digits + 3)
 
 
 def _resolution_lines(res: pd.DataFrame) -> list[str]:
